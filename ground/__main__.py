@@ -1,0 +1,87 @@
+"""``python -m ground``: the ground station's command line.
+
+Subcommands are registered in ``SUBCOMMANDS`` and benchmark suites in ``BENCH_SUITES``
+as ``"module:function"`` strings, imported only when used, so ``--help`` stays fast and
+torch or pybullet load only for the commands that need them.
+
+A bench suite function has the signature ``run(quick: bool) -> dict[str, float]``: it
+prints its own table as it goes and returns its named figures, which this module writes
+as JSON to ``--json PATH``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+from pathlib import Path
+
+from models.errors import EpuckFleetError
+
+# name -> ("module:function", one-line help). Each function gets the parsed argv rest.
+BENCH_SUITES: dict[str, tuple[str, str]] = {
+    "twin": ("ground.bench_twin:run", "real-time factor of the twin: bare physics, in-process, lockstep bridge processes"),
+}
+
+# name -> ("module:function", one-line help); the function takes argv (list[str]) and returns an exit code.
+SUBCOMMANDS: dict[str, tuple[str, str]] = {}
+
+
+def _load(target: str):
+    module, _, function = target.partition(":")
+    return getattr(importlib.import_module(module), function)
+
+
+def _bench(argv: list[str]) -> int:
+    lines = "\n".join(f"  {name:<10} {text}" for name, (_, text) in BENCH_SUITES.items())
+    parser = argparse.ArgumentParser(
+        prog="python -m ground bench",
+        description="Run a benchmark suite, print its figures as a table and write them as JSON.",
+        epilog=f"suites:\n{lines}",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("suite", choices=sorted(BENCH_SUITES), help="which suite to run")
+    parser.add_argument("--quick", action="store_true", help="a short run that finishes within a minute")
+    parser.add_argument("--json", type=Path, metavar="PATH", help="write the figures to this JSON file")
+    args = parser.parse_args(argv)
+    figures = _load(BENCH_SUITES[args.suite][0])(quick=args.quick)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(figures, indent=2, sort_keys=True) + "\n")
+        print(f"figures written to {args.json}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    commands = {"bench": ("", "run a benchmark suite (see `bench --help`)"), **SUBCOMMANDS}
+    width = max(len(n) for n in commands)
+    listing = "\n".join(f"  {name:<{width}}  {text}" for name, (_, text) in commands.items())
+    parser = argparse.ArgumentParser(
+        prog="python -m ground",
+        description=(
+            "The epuck-fleet ground station: schedules a fleet's tasks, trains and exports its "
+            "navigation models, dispatches missions over MAVLink 2 and replays telemetry."
+        ),
+        epilog=f"commands:\n{listing}\n\nRun `python -m ground COMMAND --help` for a command's options.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("command", choices=sorted(commands), metavar="COMMAND", help="what to do")
+    parser.add_argument("args", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+    args = parser.parse_args(argv[:1] if argv else argv)
+    rest = argv[1:]
+    try:
+        if args.command == "bench":
+            return _bench(rest)
+        return int(_load(SUBCOMMANDS[args.command][0])(rest) or 0)
+    except EpuckFleetError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
