@@ -1,0 +1,239 @@
+"""A scheduling instance: a scenario's robots, tasks and chargers as numpy arrays.
+
+Every point the fleet can stop at is a *node*, laid out as
+
+    [robot starts (R)] [task pick-up / visit points (n)] [drop zones (Z)] [chargers (C)]
+
+and ``distance_m[i, j]`` is the grid's shortest-path length from node i to node j, read
+from one distance field per node (``OccupancyGrid.distance_field``), computed once per
+instance. ``heading_rad[i, j]`` is the direction of the first step of that path (the
+steepest descent of node j's field at node i's cell), so the decoder can charge the turn
+a robot makes at each stop: arriving at j from i it faces ``heading_rad[j, i] + pi``
+(the reversed path), and leaving j for k it must face ``heading_rad[j, k]``. Turns along
+a path (around obstacles) are not charged: an interpretation, the paper has no turn model.
+
+A *job* is one task: drive to its start node, serve ``service_s``; a collect task then
+drives to its drop zone and releases (``RELEASE_S``).
+
+``generate_instance`` builds the benchmark's families: the layout of a generated scenario
+(``random:<seed>:<robots>``), ``n_tasks`` tasks drawn on free reachable cells and robots
+whose charge is drawn low enough that recharging matters.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from models.scenario import Scenario, Task, load_scenario
+
+from ground.scheduling.energy import EnergyModel
+from ground.scheduling.errors import SchedulingError, UnreachableError
+
+RELEASE_S = 1.0  # [s] to open the gripper and back off in a drop zone (assumed)
+
+# 8-neighbour moves as (d_row, d_col, cost in cells), as in models.grid
+_MOVES = [(-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0),
+          (-1, -1, math.sqrt(2)), (-1, 1, math.sqrt(2)), (1, -1, math.sqrt(2)), (1, 1, math.sqrt(2))]
+
+
+@dataclass(frozen=True, eq=False)
+class Instance:
+    """Arrays the decoder needs; build with ``Instance.from_scenario``."""
+
+    scenario: Scenario
+    energy: EnergyModel
+    node_xy_m: np.ndarray  # [N, 2]
+    distance_m: np.ndarray  # [N, N]
+    heading_rad: np.ndarray  # [N, N], nan where distance is 0
+    # robots
+    robot_node: np.ndarray  # [R] int
+    robot_yaw_rad: np.ndarray  # [R]
+    robot_energy_j: np.ndarray  # [R] energy in the battery at time 0
+    robot_capacity_j: np.ndarray  # [R]
+    # tasks (jobs)
+    task_start_node: np.ndarray  # [n] int
+    task_end_node: np.ndarray  # [n] int (== start for visit)
+    task_service_s: np.ndarray  # [n] at the start node
+    task_release_s: np.ndarray  # [n] at the end node (0 for visit)
+    task_earliest_s: np.ndarray  # [n]
+    task_deadline_s: np.ndarray  # [n], inf when none
+    # chargers
+    charger_node: np.ndarray  # [C] int
+    charger_power_w: np.ndarray  # [C]
+
+    @property
+    def n_robots(self) -> int:
+        return len(self.robot_node)
+
+    @property
+    def n_tasks(self) -> int:
+        return len(self.task_start_node)
+
+    @property
+    def n_chargers(self) -> int:
+        return len(self.charger_node)
+
+    @property
+    def n_var(self) -> int:
+        """Length of a decision vector: one assignment key and one priority key per task."""
+        return 2 * self.n_tasks
+
+    @classmethod
+    def from_scenario(cls, scenario: Scenario, energy: EnergyModel | None = None) -> "Instance":
+        energy = energy or EnergyModel.from_constants()
+        if not scenario.tasks:
+            raise SchedulingError(f"{scenario.source}: the scenario has no tasks to schedule")
+        if not scenario.chargers:
+            raise SchedulingError(f"{scenario.source}: the scenario has no charger")
+        zones = list(scenario.drop_zones)
+        zone_index = {z.id: i for i, z in enumerate(zones)}
+        R, n, Z, C = len(scenario.robots), len(scenario.tasks), len(zones), len(scenario.chargers)
+        xy = ([r.start.xy for r in scenario.robots] + [(t.x_m, t.y_m) for t in scenario.tasks]
+              + [(z.x_m, z.y_m) for z in zones] + [c.pose.xy for c in scenario.chargers])
+        node_xy = np.asarray(xy, dtype=float)
+        distance, heading = _distances_and_headings(scenario, node_xy)
+        names = ([f"robot {r.id}" for r in scenario.robots] + [f"task {t.id}" for t in scenario.tasks]
+                 + [f"drop zone {z.id}" for z in zones] + [f"charger {c.id}" for c in scenario.chargers])
+        for j in range(R, len(xy)):
+            if not np.isfinite(distance[:R, j]).all() or not np.isfinite(distance[j, :R]).all():
+                raise UnreachableError(names[j], tuple(node_xy[j]))
+        end = []
+        for k, task in enumerate(scenario.tasks):
+            if task.kind == "collect":
+                if task.drop_zone not in zone_index:
+                    raise SchedulingError(f"task {task.id}: no drop zone {task.drop_zone!r}")
+                end.append(R + n + zone_index[task.drop_zone])
+            else:
+                end.append(R + k)
+        capacity = np.array([r.battery_wh * 3600.0 for r in scenario.robots])
+        return cls(
+            scenario=scenario,
+            energy=energy,
+            node_xy_m=node_xy,
+            distance_m=distance,
+            heading_rad=heading,
+            robot_node=np.arange(R),
+            robot_yaw_rad=np.array([r.start.yaw_rad for r in scenario.robots]),
+            robot_energy_j=capacity * np.array([r.soc_frac for r in scenario.robots]),
+            robot_capacity_j=capacity,
+            task_start_node=np.arange(R, R + n),
+            task_end_node=np.asarray(end, dtype=int),
+            task_service_s=np.array([t.service_s for t in scenario.tasks], dtype=float),
+            task_release_s=np.array([RELEASE_S if t.kind == "collect" else 0.0 for t in scenario.tasks]),
+            task_earliest_s=np.array([t.earliest_s for t in scenario.tasks], dtype=float),
+            task_deadline_s=np.array([np.inf if t.deadline_s is None else t.deadline_s for t in scenario.tasks]),
+            charger_node=np.arange(R + n + Z, R + n + Z + C),
+            charger_power_w=np.array([c.power_w for c in scenario.chargers], dtype=float),
+        )
+
+
+def _distances_and_headings(scenario: Scenario, node_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Shortest-path lengths [m] and first-step headings [rad] between all nodes."""
+    grid = scenario.grid
+    rows, cols = grid.shape
+    cells = np.array([grid.cell_of(x, y) for x, y in node_xy])
+    N = len(node_xy)
+    distance = np.full((N, N), np.inf)
+    heading = np.full((N, N), np.nan)
+    free = ~grid.occupied
+    fields_by_cell: dict[tuple[int, int], np.ndarray] = {}
+    for j in range(N):
+        key = (int(cells[j, 0]), int(cells[j, 1]))
+        if key not in fields_by_cell:
+            fields_by_cell[key] = grid.distance_field(tuple(node_xy[j]))
+        field = fields_by_cell[key]
+        distance[:, j] = field[cells[:, 0], cells[:, 1]]
+        # steepest descent of the field at every node's cell, no corner cutting
+        best = np.full(N, np.inf)
+        best_angle = np.full(N, np.nan)
+        for dr, dc, cost in _MOVES:
+            r2, c2 = cells[:, 0] + dr, cells[:, 1] + dc
+            inside = (r2 >= 0) & (r2 < rows) & (c2 >= 0) & (c2 < cols)
+            r2c, c2c = np.clip(r2, 0, rows - 1), np.clip(c2, 0, cols - 1)
+            ok = inside & free[r2c, c2c]
+            if dr and dc:
+                ra = np.clip(cells[:, 0] + dr, 0, rows - 1)
+                cb = np.clip(cells[:, 1] + dc, 0, cols - 1)
+                ok &= free[ra, cells[:, 1]] & free[cells[:, 0], cb]
+            value = np.where(ok, field[r2c, c2c] + cost * grid.cell_m, np.inf)
+            better = value < best
+            best = np.where(better, value, best)
+            best_angle = np.where(better, math.atan2(dr, dc), best_angle)  # row is +y, col is +x
+        moving = distance[:, j] > 0
+        heading[moving, j] = best_angle[moving]
+    # a goal cell inside an inflated obstacle (a point near a wall) has field 0 only at itself:
+    # fall back to the straight-line direction there so every finite leg has a heading
+    missing = np.isnan(heading) & np.isfinite(distance) & (distance > 0)
+    if missing.any():
+        d = node_xy[None, :, :] - node_xy[:, None, :]
+        straight = np.arctan2(d[..., 1], d[..., 0])
+        heading[missing] = straight[missing]
+    np.fill_diagonal(distance, 0.0)
+    return distance, heading
+
+
+# --------------------------------------------------------------------------- generator
+
+
+def generate_instance(n_tasks: int, n_robots: int, seed: int, energy: EnergyModel | None = None,
+                      low_soc_fraction: float = 0.5, reserve_frac: float = 0.15) -> Instance:
+    """A benchmark instance: the layout of ``random:<seed>:<n_robots>`` with ``n_tasks`` tasks.
+
+    Tasks are half visits (service 1-5 s), half collects into the layout's drop zone
+    (service 2 s); one in ten has an earliest start (0-120 s) and one in ten a deadline
+    (300-900 s). ``low_soc_fraction`` of the robots start just above the reserve
+    (``reserve_frac`` + 0.3 to 2.5 % of capacity, i.e. 55-450 J to spend), so that the
+    schedules that load them heavily must recharge; the others start at 50-90 %.
+    """
+    if n_tasks < 1 or n_robots < 1:
+        raise SchedulingError(f"need at least one task and one robot, got {n_tasks} tasks, {n_robots} robots")
+    base = load_scenario(f"random:{seed}:{n_robots}")
+    rng = np.random.default_rng([seed, n_tasks, n_robots])
+    grid = base.grid
+    reach = grid.distance_field(base.robots[0].start.xy)
+    free_cells = np.argwhere(np.isfinite(reach) & ~grid.occupied)
+    picks = free_cells[rng.choice(len(free_cells), size=n_tasks, replace=len(free_cells) < n_tasks)]
+    zone = base.drop_zones[0].id
+    tasks = []
+    for k, (row, col) in enumerate(picks):
+        x, y = grid.center_of((int(row), int(col)))
+        earliest = float(rng.uniform(0, 120)) if rng.random() < 0.1 else 0.0
+        deadline = float(rng.uniform(300, 900)) if rng.random() < 0.1 else None
+        if k % 2:
+            tasks.append(Task(f"collect-{k}", "collect", x, y, service_s=2.0, drop_zone=zone,
+                              earliest_s=earliest, deadline_s=deadline))
+        else:
+            tasks.append(Task(f"visit-{k}", "visit", x, y, service_s=float(rng.integers(1, 6)),
+                              earliest_s=earliest, deadline_s=deadline))
+    low = set(rng.permutation(n_robots)[: int(round(low_soc_fraction * n_robots))].tolist())
+    extra_j = rng.uniform(50.0, 450.0, size=n_robots)
+    high_soc = rng.uniform(0.5, 0.9, size=n_robots)
+    scenario = replace(base, name=f"bench-{n_tasks}x{n_robots}-{seed}", source=f"bench:{n_tasks}x{n_robots}:{seed}",
+                       tasks=tuple(tasks), clutter=(), people=())
+    instance = Instance.from_scenario(scenario, energy)
+    # a low robot gets just enough to reach its nearest charger above the reserve, plus 50-450 J
+    bound_j = charger_bound_j(instance)[instance.robot_node]
+    robots = []
+    for i, robot in enumerate(base.robots):
+        capacity_j = robot.battery_wh * 3600.0
+        soc = reserve_frac + (bound_j[i] + extra_j[i]) / capacity_j if i in low else float(high_soc[i])
+        robots.append(replace(robot, soc_frac=float(np.ceil(soc * 1e4) / 1e4)))
+    scenario = replace(scenario, robots=tuple(robots))
+    return replace(instance, scenario=scenario,
+                   robot_energy_j=instance.robot_capacity_j * np.array([r.soc_frac for r in robots]))
+
+
+def leg_energy_j(energy: EnergyModel, distance_m, turn_rad):
+    """Energy [J] of driving ``distance_m`` after turning ``turn_rad`` (idle draw included)."""
+    time_s = distance_m / energy.cruise_speed_mps + turn_rad / energy.turn_rate_radps
+    return energy.drive_j_per_m * distance_m + energy.turn_j_per_rad * turn_rad + energy.idle_w * time_s
+
+
+def charger_bound_j(instance: Instance) -> np.ndarray:
+    """[N] an upper bound on the energy [J] to reach the nearest charger from each node
+    (the turn at departure is taken as a half turn, the worst case)."""
+    d = instance.distance_m[:, instance.charger_node]
+    return leg_energy_j(instance.energy, d, math.pi).min(axis=1)
