@@ -25,7 +25,9 @@ BENCH_SUITES: dict[str, tuple[str, str]] = {
 }
 
 # name -> ("module:function", one-line help); the function takes argv (list[str]) and returns an exit code.
-SUBCOMMANDS: dict[str, tuple[str, str]] = {}
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "train": ("ground.train_dqn:main", "train a PDQN or DQN planner (presets: pdqn-general, dqn-general, paper2-dqn)"),
+}
 
 
 def _load(target: str):

@@ -1,0 +1,125 @@
+"""``python -m ground bench twin``: how fast the twin runs, three ways, in one run.
+
+For 1, 4 and 8 robots of one generated scenario (``random:5:8``, first N robots):
+
+- **bare**: the same bodies, ``stepSimulation`` only (robots spinning in place): the
+  physics limit;
+- **inproc**: the scripted driver in the twin's process, IR every tick, camera at 5 Hz,
+  contacts, battery, people;
+- **lockstep_procs**: the twin serving the bridge, one ``python -m twin drive`` process
+  per robot answering every tick over UDP on 127.0.0.1, IR every tick, camera JPEGs at
+  5 Hz decoded by the client.
+
+Real-time factor = simulated seconds / wall seconds, 240 Hz physics, 20 Hz control. The
+ratio ``lockstep_over_bare_4`` compares the bridge with the physics limit measured in
+the same run, since these machines are noisy.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pybullet as p
+
+from models.scenario import load_scenario
+from twin.bridge_server import BridgeConfig, LockstepBridge
+from twin.scripted import ScriptedDriver, assign_round_robin
+from twin.world import World, WorldConfig
+
+SCENARIO_SPEC = "random:5:8"
+ROBOT_COUNTS = (1, 4, 8)
+
+
+def _config() -> WorldConfig:
+    return WorldConfig(physics_hz=240, control_hz=20, camera_hz=5.0, seed=0)
+
+
+def bare_rtf(robots: int, sim_s: float) -> float:
+    scenario = load_scenario(SCENARIO_SPEC).with_robots(robots)
+    config = _config()
+    with World(scenario, config) as world:
+        for rid in world.robots:
+            world.set_wheel_speeds(rid, -3.0, 3.0)
+        world.step()  # applies the motor targets
+        steps = int(sim_s * config.physics_hz)
+        cid = world.client_id
+        start = time.perf_counter()
+        for _ in range(steps):
+            p.stepSimulation(physicsClientId=cid)
+        return sim_s / (time.perf_counter() - start)
+
+
+def inproc_rtf(robots: int, sim_s: float) -> float:
+    scenario = load_scenario(SCENARIO_SPEC).with_robots(robots)
+    assignment = assign_round_robin(scenario)
+    with World(scenario, _config()) as world:
+        drivers = {rid: ScriptedDriver(scenario, rid, assignment[rid]) for rid in world.robots}
+        start = time.perf_counter()
+        while world.sim_time_s < sim_s:
+            ir = world.ir_ranges()
+            camera = world.camera_due()
+            for rid, driver in drivers.items():
+                if camera:
+                    world.camera_rgb(rid)
+                t = world.robot_truth(rid)
+                out = driver.command(t.x_m, t.y_m, t.yaw_rad, world.sim_time_s)
+                world.set_wheel_speeds(rid, out.left_radps, out.right_radps)
+            del ir
+            world.step()
+        return sim_s / (time.perf_counter() - start)
+
+
+def lockstep_rtf(robots: int, sim_s: float) -> tuple[float, float]:
+    """(rtf, share of wall time the twin spent waiting for answers)."""
+    scenario = load_scenario(SCENARIO_SPEC).with_robots(robots)
+    spec = f"{SCENARIO_SPEC}"
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    with World(scenario, _config()) as world, LockstepBridge(
+        world, BridgeConfig(base_port=0, wait_for_all=True, link_timeout_s=10.0), say=lambda text: None
+    ) as bridge:
+        clients = [
+            subprocess.Popen(
+                [sys.executable, "-m", "twin", "drive", "--scenario", spec, "--id", str(rid),
+                 "--bridge", f"udpout:127.0.0.1:{port}", "--max-idle-s", "5"],
+                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            )
+            for rid, port in bridge.ports.items()
+        ]
+        try:
+            bridge.step()  # blocks until every client has joined
+            bridge.ticks_waited_s = 0.0
+            start = time.perf_counter()
+            while world.sim_time_s < sim_s:
+                bridge.step()
+            wall = time.perf_counter() - start
+            return (world.sim_time_s - 1.0 / world.config.control_hz) / wall, bridge.ticks_waited_s / wall
+        finally:
+            for proc in clients:
+                proc.terminate()
+            for proc in clients:
+                proc.wait(timeout=10)
+
+
+def run(quick: bool) -> dict[str, float]:
+    sim_s = 5.0 if quick else 20.0
+    figures: dict[str, float] = {}
+    print(f"twin real-time factor, {SCENARIO_SPEC}, 240 Hz physics, 20 Hz control, camera 5 Hz, {sim_s:g} s simulated each")
+    print(f"{'robots':>6} {'bare':>8} {'inproc':>8} {'lockstep':>9} {'twin waits':>11}")
+    for n in ROBOT_COUNTS:
+        bare = bare_rtf(n, sim_s)
+        inproc = inproc_rtf(n, sim_s)
+        lock, waited = lockstep_rtf(n, sim_s)
+        figures[f"rtf_bare_{n}"] = round(bare, 2)
+        figures[f"rtf_inproc_{n}"] = round(inproc, 2)
+        figures[f"rtf_lockstep_procs_{n}"] = round(lock, 2)
+        figures[f"lockstep_wait_share_{n}"] = round(waited, 3)
+        print(f"{n:>6} {bare:8.1f} {inproc:8.1f} {lock:9.1f} {waited:10.0%}", flush=True)
+    figures["lockstep_over_bare_4"] = round(figures["rtf_lockstep_procs_4"] / figures["rtf_bare_4"], 3)
+    figures["inproc_over_bare_4"] = round(figures["rtf_inproc_4"] / figures["rtf_bare_4"], 3)
+    figures["cpu_count"] = os.cpu_count() or 0
+    print(f"lockstep / bare (4 robots) = {figures['lockstep_over_bare_4']:.2f}")
+    return figures

@@ -1,0 +1,295 @@
+"""The bridge protocol between the twin and an agent, both ends.
+
+In the spirit of PX4's simulator link: one UDP port per robot (base port + the robot's
+index in the scenario), MAVLink 2, the simulator stamps everything with simulation time.
+
+Twin -> agent, one datagram per control tick (so a tick arrives whole or not at all):
+
+| message | content |
+| --- | --- |
+| ``ODOMETRY`` | ``time_usec`` = simulation time; pose in ``MAV_FRAME_LOCAL_NED``, velocity and rates in ``MAV_FRAME_BODY_FRD`` (ground truth, like PX4's ``HIL_STATE_QUATERNION``) |
+| 8 x ``DISTANCE_SENSOR`` | IR ps0..ps7, ``id`` = index, infrared, custom orientation with the sensor's quaternion in body FRD; cm; ``max_distance + 1`` = nothing in range |
+| ``BATTERY_STATUS`` | voltage, current, consumed energy, remaining %, ``charge_state`` (CHARGING on a pad) |
+| ``DATA_TRANSMISSION_HANDSHAKE`` + ``ENCAPSULATED_DATA`` | on camera ticks: one JPEG, 253-byte packets numbered from 0 |
+| ``COMMAND_ACK`` | answers to the agent's commands since the last tick |
+
+Agent -> twin: ``HIL_ACTUATOR_CONTROLS`` echoing the tick's ``time_usec``, with
+``controls[0]``/``controls[1]`` = left/right wheel speed normalised to [-1, 1] of the motor
+limit (6.28 rad/s), as PX4's normalised outputs; ``COMMAND_LONG`` ``MAV_CMD_DO_GRIPPER``
+(param2: 1 grab, 0 release) and ``MAV_CMD_VIDEO_START/STOP_STREAMING``; ``HEARTBEAT``
+at 1 Hz so the twin learns the agent's address before its first actuator message.
+
+The twin speaks as (robot id, ``TWIN_COMPONENT``), the agent as (robot id,
+``MAV_COMP_ID_AUTOPILOT1``); the twin ignores messages whose system id is not the
+port's robot.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import time
+from dataclasses import dataclass
+
+from models.constants import EPUCK
+from models.errors import BridgeError
+from models.frames import quaternion_to_yaw, world_to_ned, yaw_ned_to_world, yaw_to_quaternion, yaw_world_to_ned
+from models.mavlink_io import MavCodec, Message, UdpEndpoint, mavlink
+
+TWIN_COMPONENT = mavlink.MAV_COMP_ID_USER1
+AGENT_COMPONENT = mavlink.MAV_COMP_ID_AUTOPILOT1
+IMAGE_PACKET_BYTES = 253
+IR_MAX_CM = int(round(EPUCK.ir_range_m * 100))
+IR_FOV_RAD = math.radians(15.0)
+_NAN_COV = [math.nan] + [0.0] * 20
+
+
+@dataclass(frozen=True)
+class BatteryReading:
+    voltage_v: float
+    current_a: float
+    remaining_frac: float  # from the 1 % field
+    energy_consumed_j: float  # 100 J resolution on the wire
+    charge_state: int
+
+    @property
+    def charging(self) -> bool:
+        return self.charge_state == mavlink.MAV_BATTERY_CHARGE_STATE_CHARGING
+
+
+@dataclass(frozen=True)
+class SensorFrame:
+    """One tick of sensors, decoded into the world frame (x east, y north, yaw CCW)."""
+
+    time_usec: int
+    x_m: float
+    y_m: float
+    yaw_rad: float
+    forward_mps: float
+    yaw_rate_radps: float
+    ir_m: tuple[float, ...]  # ps0..ps7 distance from the rim; inf = nothing within range
+    battery: BatteryReading
+    jpeg: bytes | None = None
+    image_size: tuple[int, int] | None = None  # (width, height)
+    acks: tuple[tuple[int, int], ...] = ()  # (command, MAV_RESULT)
+
+
+@dataclass(frozen=True)
+class TickSensors:
+    """What the twin knows of one robot at one tick, in world-frame SI units."""
+
+    time_usec: int
+    x_m: float
+    y_m: float
+    yaw_rad: float
+    vx_mps: float
+    vy_mps: float
+    yaw_rate_radps: float
+    ir_m: tuple[float, ...]
+    voltage_v: float
+    current_a: float
+    soc_frac: float
+    energy_used_j: float
+    charge_state: int
+    jpeg: bytes | None = None
+    image_size: tuple[int, int] | None = None
+    acks: tuple[tuple[int, int], ...] = ()
+
+
+def encode_tick(codec: MavCodec, s: TickSensors) -> bytes:
+    """The twin's datagram for one tick."""
+    north, east, down = world_to_ned(s.x_m, s.y_m, 0.0)
+    yaw_ned = yaw_world_to_ned(s.yaw_rad)
+    c, sn = math.cos(s.yaw_rad), math.sin(s.yaw_rad)
+    forward = s.vx_mps * c + s.vy_mps * sn
+    right = s.vx_mps * sn - s.vy_mps * c
+    parts = [codec.pack(mavlink.MAVLink_odometry_message(
+        s.time_usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, north, east, down,
+        list(yaw_to_quaternion(yaw_ned)), forward, right, 0.0, 0.0, 0.0, -s.yaw_rate_radps,
+        _NAN_COV, _NAN_COV, 0, mavlink.MAV_ESTIMATOR_TYPE_MOCAP, 100,
+    ))]
+    boot_ms = (s.time_usec // 1000) & 0xFFFFFFFF
+    for index, (angle, distance) in enumerate(zip(EPUCK.ir_angles_rad, s.ir_m)):
+        cm = IR_MAX_CM + 1 if not math.isfinite(distance) else int(round(distance * 100))
+        q = yaw_to_quaternion(-angle)  # body FLU angle -> body FRD
+        parts.append(codec.pack(mavlink.MAVLink_distance_sensor_message(
+            boot_ms, 0, IR_MAX_CM, cm, mavlink.MAV_DISTANCE_SENSOR_INFRARED, index,
+            mavlink.MAV_SENSOR_ROTATION_CUSTOM, 255, IR_FOV_RAD, IR_FOV_RAD, list(q), 0,
+        )))
+    remaining = max(0, min(100, int(round(s.soc_frac * 100))))
+    volts = [min(65534, int(round(s.voltage_v * 1000)))] + [65535] * 9
+    parts.append(codec.pack(mavlink.MAVLink_battery_status_message(
+        0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LION, 32767, volts,
+        int(round(s.current_a * 100)), int(round(s.energy_used_j / (s.voltage_v * 3.6))) if s.voltage_v > 0 else -1,
+        int(s.energy_used_j / 100), remaining, 0, s.charge_state,
+    )))
+    if s.jpeg is not None and s.image_size is not None:
+        packets = (len(s.jpeg) + IMAGE_PACKET_BYTES - 1) // IMAGE_PACKET_BYTES
+        parts.append(codec.pack(mavlink.MAVLink_data_transmission_handshake_message(
+            mavlink.MAVLINK_DATA_STREAM_IMG_JPEG, len(s.jpeg), s.image_size[0], s.image_size[1], packets,
+            IMAGE_PACKET_BYTES, 80,
+        )))
+        for seq in range(packets):
+            chunk = s.jpeg[seq * IMAGE_PACKET_BYTES:(seq + 1) * IMAGE_PACKET_BYTES]
+            parts.append(codec.pack(mavlink.MAVLink_encapsulated_data_message(
+                seq, list(chunk.ljust(IMAGE_PACKET_BYTES, b"\0")),
+            )))
+    for command, result in s.acks:
+        parts.append(codec.pack(mavlink.MAVLink_command_ack_message(command, result, 0, 0, codec.system_id, AGENT_COMPONENT)))
+    return b"".join(parts)
+
+
+def decode_tick(messages: list[Message]) -> SensorFrame | None:
+    """Rebuild a ``SensorFrame`` from one tick's messages (None if it has no ODOMETRY)."""
+    odometry = None
+    ir = [math.inf] * len(EPUCK.ir_angles_deg)
+    battery = None
+    handshake = None
+    packets: dict[int, bytes] = {}
+    acks = []
+    for m in messages:
+        kind = m.get_type()
+        if kind == "ODOMETRY":
+            odometry = m
+        elif kind == "DISTANCE_SENSOR" and 0 <= m.id < len(ir):
+            ir[m.id] = math.inf if m.current_distance > m.max_distance else m.current_distance / 100.0
+        elif kind == "BATTERY_STATUS":
+            battery = m
+        elif kind == "DATA_TRANSMISSION_HANDSHAKE":
+            handshake = m
+        elif kind == "ENCAPSULATED_DATA":
+            packets[m.seqnr] = bytes(m.data)
+        elif kind == "COMMAND_ACK":
+            acks.append((m.command, m.result))
+    if odometry is None:
+        return None
+    jpeg = None
+    size = None
+    if handshake is not None and all(i in packets for i in range(handshake.packets)):
+        jpeg = b"".join(packets[i] for i in range(handshake.packets))[: handshake.size]
+        size = (handshake.width, handshake.height)
+    x, y, _ = (odometry.y, odometry.x, -odometry.z)  # NED -> world
+    yaw = yaw_ned_to_world(quaternion_to_yaw(*odometry.q))
+    if battery is not None:
+        volts = battery.voltages[0] / 1000.0 if battery.voltages[0] != 65535 else math.nan
+        reading = BatteryReading(volts, battery.current_battery / 100.0, battery.battery_remaining / 100.0,
+                                 battery.energy_consumed * 100.0, battery.charge_state)
+    else:
+        reading = BatteryReading(math.nan, math.nan, math.nan, math.nan, 0)
+    return SensorFrame(odometry.time_usec, x, y, yaw, odometry.vx, -odometry.yawspeed, tuple(ir), reading,
+                       jpeg, size, tuple(acks))
+
+
+def actuator_message(time_usec: int, left_radps: float, right_radps: float) -> Message:
+    limit = EPUCK.max_wheel_speed_radps
+    controls = [max(-1.0, min(1.0, left_radps / limit)), max(-1.0, min(1.0, right_radps / limit))] + [0.0] * 14
+    return mavlink.MAVLink_hil_actuator_controls_message(time_usec, controls, mavlink.MAV_MODE_FLAG_SAFETY_ARMED, 0)
+
+
+def wheel_speeds_from(message: Message) -> tuple[float, float]:
+    """Wheel speeds [rad/s] carried by a ``HIL_ACTUATOR_CONTROLS``."""
+    limit = EPUCK.max_wheel_speed_radps
+    left, right = message.controls[0], message.controls[1]
+    if not (math.isfinite(left) and math.isfinite(right)):
+        return (0.0, 0.0)
+    return (max(-1.0, min(1.0, left)) * limit, max(-1.0, min(1.0, right)) * limit)
+
+
+@dataclass
+class BridgeStats:
+    frames: int = 0
+    duplicates: int = 0
+    resends: int = 0
+    bad_messages: int = 0
+    images: int = 0
+
+
+class BridgeClient:
+    """The agent's end of the bridge for one robot. ``close()`` is safe to call twice.
+
+    ``recv_frame`` returns the newest tick; if the twin sends a tick again (our answer
+    was lost), the client re-sends its last answer by itself, so lockstep never stalls on
+    a dropped datagram.
+    """
+
+    def __init__(self, url: str, robot_id: int, heartbeat_period_s: float = 1.0) -> None:
+        self.robot_id = robot_id
+        self.endpoint = UdpEndpoint(url)
+        if self.endpoint.url.mode != "out":
+            self.endpoint.close()
+            raise BridgeError(f"bridge URL {url!r} must be udpout:HOST:PORT or udp://HOST:PORT (the twin listens)")
+        self.codec = MavCodec(robot_id, AGENT_COMPONENT)
+        self.stats = BridgeStats()
+        self._heartbeat_period_s = heartbeat_period_s
+        self._last_heartbeat = -math.inf
+        self._last_time_usec: int | None = None
+        self._last_answer: bytes | None = None
+        self._answered_time_usec: int | None = None
+        self._closed = False
+        self.heartbeat()
+
+    def heartbeat(self) -> None:
+        self._last_heartbeat = time.monotonic()
+        self.endpoint.send(self.codec.pack(mavlink.MAVLink_heartbeat_message(
+            mavlink.MAV_TYPE_GROUND_ROVER, mavlink.MAV_AUTOPILOT_GENERIC, 0, 0, mavlink.MAV_STATE_ACTIVE, 3)))
+
+    def recv_frame(self, timeout_s: float) -> SensorFrame | None:
+        """Wait up to ``timeout_s`` (wall clock) for a new tick; None on timeout."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            if time.monotonic() - self._last_heartbeat >= self._heartbeat_period_s:
+                self.heartbeat()
+            newest = None
+            for data, _ in self.endpoint.recv_all():
+                frame = decode_tick(self.codec.parse(data))
+                if frame is None:
+                    continue
+                if self._answered_time_usec is not None and frame.time_usec == self._answered_time_usec:
+                    self.stats.duplicates += 1
+                    if self._last_answer:
+                        self.endpoint.send(self._last_answer)
+                        self.stats.resends += 1
+                    continue
+                if newest is None or frame.time_usec >= newest.time_usec:
+                    newest = frame
+            self.stats.bad_messages = self.codec.bad_messages
+            if newest is not None:
+                self.stats.frames += 1
+                self.stats.images += newest.jpeg is not None
+                self._last_time_usec = newest.time_usec
+                return newest
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return None
+            select.select([self.endpoint], [], [], min(remaining, self._heartbeat_period_s))
+
+    def send_wheels(self, time_usec: int, left_radps: float, right_radps: float) -> None:
+        """Answer tick ``time_usec`` with wheel speeds [rad/s]."""
+        data = self.codec.pack(actuator_message(time_usec, left_radps, right_radps))
+        self._last_answer = data
+        self._answered_time_usec = time_usec
+        self.endpoint.send(data)
+
+    def send_command(self, command: int, *params: float) -> None:
+        values = (list(params) + [0.0] * 7)[:7]
+        self.endpoint.send(self.codec.pack(mavlink.MAVLink_command_long_message(
+            self.robot_id, TWIN_COMPONENT, command, 0, *values)))
+
+    def gripper(self, grab: bool) -> None:
+        """Ask for a grab or release; the ``COMMAND_ACK`` arrives in a later frame's ``acks``."""
+        action = mavlink.GRIPPER_ACTION_GRAB if grab else mavlink.GRIPPER_ACTION_RELEASE
+        self.send_command(mavlink.MAV_CMD_DO_GRIPPER, 1, action)
+
+    def camera_streaming(self, on: bool) -> None:
+        self.send_command(mavlink.MAV_CMD_VIDEO_START_STREAMING if on else mavlink.MAV_CMD_VIDEO_STOP_STREAMING, 0)
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self.endpoint.close()
+
+    def __enter__(self) -> "BridgeClient":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -1,0 +1,150 @@
+"""The one place pymavlink is wrapped: MAVLink 2 packing and parsing over UDP sockets.
+
+We use pymavlink's generated ``common`` dialect directly (no ``mavutil``, no environment
+variables read at import): a ``MavCodec`` packs messages with its own sequence counter
+and parses datagrams that may hold several messages. ``UdpEndpoint`` is a plain
+non-blocking UDP socket bound to a local address; URLs follow pymavlink's spelling:
+
+- ``udpin:HOST:PORT`` binds and answers whoever it heard from,
+- ``udpout:HOST:PORT`` (also ``udp://HOST:PORT``) binds an ephemeral port and sends there.
+
+Port 0 in ``udpin`` asks the OS for a free port (tests always do).
+"""
+
+from __future__ import annotations
+
+import socket
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from models.errors import ConfigError
+
+Message = mavlink.MAVLink_message
+SOCKET_BUFFER_BYTES = 4 * 1024 * 1024
+MAX_DATAGRAM_BYTES = 65_507
+
+
+class MavCodec:
+    """Packs and parses MAVLink 2 messages for one (system, component)."""
+
+    def __init__(self, system_id: int, component_id: int) -> None:
+        self.system_id = system_id
+        self.component_id = component_id
+        self._mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self._mav.robust_parsing = True
+        self.bad_messages = 0
+
+    def pack(self, message: Message) -> bytes:
+        return message.pack(self._mav)
+
+    def parse(self, data: bytes) -> list[Message]:
+        """All complete, CRC-valid messages in ``data`` (bad ones are counted, not returned)."""
+        try:
+            messages = self._mav.parse_buffer(data) or []
+        except mavlink.MAVError:
+            self.bad_messages += 1
+            return []
+        good = []
+        for message in messages:
+            if message.get_type() == "BAD_DATA":
+                self.bad_messages += 1
+            else:
+                good.append(message)
+        return good
+
+
+@dataclass(frozen=True)
+class UdpUrl:
+    mode: str  # "in" or "out"
+    host: str
+    port: int
+
+    def __str__(self) -> str:
+        return f"udp{self.mode}:{self.host}:{self.port}"
+
+
+def parse_url(url: str) -> UdpUrl:
+    """Parse ``udpin:H:P``, ``udpout:H:P`` or ``udp://H:P`` (= udpout)."""
+    text = url.strip()
+    if text.startswith("udp://"):
+        mode, rest = "out", text[len("udp://"):]
+    elif text.startswith("udpin:"):
+        mode, rest = "in", text[len("udpin:"):]
+    elif text.startswith("udpout:"):
+        mode, rest = "out", text[len("udpout:"):]
+    else:
+        raise ConfigError(f"link URL {url!r}: expected udpin:HOST:PORT, udpout:HOST:PORT or udp://HOST:PORT")
+    host, sep, port_text = rest.rpartition(":")
+    if not sep or not host:
+        raise ConfigError(f"link URL {url!r}: missing HOST:PORT")
+    try:
+        port = int(port_text)
+    except ValueError:
+        raise ConfigError(f"link URL {url!r}: port {port_text!r} is not a number") from None
+    if not 0 <= port <= 65535 or (mode == "out" and port == 0):
+        raise ConfigError(f"link URL {url!r}: port {port} out of range")
+    return UdpUrl(mode, host, port)
+
+
+class UdpEndpoint:
+    """A non-blocking UDP socket. ``close()`` is safe to call twice."""
+
+    def __init__(self, url: str | UdpUrl) -> None:
+        self.url = parse_url(url) if isinstance(url, str) else url
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, SOCKET_BUFFER_BYTES)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SOCKET_BUFFER_BYTES)
+        try:
+            if self.url.mode == "in":
+                self.sock.bind((self.url.host, self.url.port))
+                self.peer: tuple[str, int] | None = None
+            else:
+                self.sock.bind(("0.0.0.0" if self.url.host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0))
+                self.peer = (socket.gethostbyname(self.url.host), self.url.port)
+        except OSError as error:
+            self.sock.close()
+            raise ConfigError(f"cannot open {self.url}: {error.strerror or error}") from None
+        self.sock.setblocking(False)
+        self._closed = False
+
+    @property
+    def local_port(self) -> int:
+        return self.sock.getsockname()[1]
+
+    def send(self, data: bytes, address: tuple[str, int] | None = None) -> bool:
+        """Send one datagram to ``address`` or the peer; False if there is nobody to send to."""
+        target = address or self.peer
+        if target is None:
+            return False
+        try:
+            self.sock.sendto(data, target)
+        except (BlockingIOError, ConnectionRefusedError):
+            return False  # the peer's socket is gone or full: UDP semantics, the link layer copes
+        return True
+
+    def recv_all(self) -> list[tuple[bytes, tuple[str, int]]]:
+        """Every datagram waiting now (non-blocking)."""
+        out = []
+        while True:
+            try:
+                data, address = self.sock.recvfrom(MAX_DATAGRAM_BYTES)
+            except (BlockingIOError, InterruptedError):
+                return out
+            except ConnectionRefusedError:  # ICMP port unreachable from an earlier send
+                continue
+            out.append((data, address))
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self.sock.close()
+
+    def __enter__(self) -> "UdpEndpoint":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -1,0 +1,70 @@
+"""Kinematic motion of people (moving obstacles), independent of pybullet.
+
+A ``loop`` person walks its waypoints in order at constant speed and wraps round. A
+``random_walk`` person draws targets from its own seeded generator inside its region,
+keeping only targets whose straight segment from the current position stays clear of
+static obstacles by the person's radius, and walks to each in turn.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from models.scenario import Person, Scenario
+
+
+class PersonMotion:
+    def __init__(self, person: Person, scenario: Scenario, seed: int) -> None:
+        self.person = person
+        self._obstacles = scenario.obstacles
+        self.x_m, self.y_m = person.start
+        self.heading_rad = 0.0
+        self._rng = np.random.default_rng([seed, person.path.seed])
+        if person.path.kind == "loop":
+            self._targets = list(person.path.waypoints[1:]) + [person.path.waypoints[0]]
+            self._index = 0
+        else:
+            self._target = self._draw_target()
+
+    def _clear(self, x0: float, y0: float, x1: float, y1: float) -> bool:
+        steps = max(2, int(math.dist((x0, y0), (x1, y1)) / 0.02))
+        xs = np.linspace(x0, x1, steps)
+        ys = np.linspace(y0, y1, steps)
+        return all(bool(np.all(o.distance_to(xs, ys) > self.person.radius_m)) for o in self._obstacles)
+
+    def _draw_target(self) -> tuple[float, float]:
+        xmin, ymin, xmax, ymax = self.person.path.region
+        for _ in range(50):
+            x, y = float(self._rng.uniform(xmin, xmax)), float(self._rng.uniform(ymin, ymax))
+            if self._clear(self.x_m, self.y_m, x, y):
+                return (x, y)
+        return (self.x_m, self.y_m)  # boxed in: stand still this leg, draw again next time
+
+    def _current_target(self) -> tuple[float, float]:
+        return self._targets[self._index] if self.person.path.kind == "loop" else self._target
+
+    def advance(self, dt_s: float) -> None:
+        """Walk ``dt_s`` seconds along the path."""
+        remaining = self.person.speed_mps * dt_s
+        for _ in range(16):  # at most a few waypoints per tick
+            tx, ty = self._current_target()
+            gap = math.dist((self.x_m, self.y_m), (tx, ty))
+            if gap > remaining:
+                self.heading_rad = math.atan2(ty - self.y_m, tx - self.x_m)
+                self.x_m += remaining * math.cos(self.heading_rad)
+                self.y_m += remaining * math.sin(self.heading_rad)
+                return
+            self.x_m, self.y_m = tx, ty
+            remaining -= gap
+            if self.person.path.kind == "loop":
+                self._index = (self._index + 1) % len(self._targets)
+            else:
+                self._target = self._draw_target()
+            if remaining <= 0:
+                return
+
+    @property
+    def velocity_mps(self) -> tuple[float, float]:
+        return (self.person.speed_mps * math.cos(self.heading_rad), self.person.speed_mps * math.sin(self.heading_rad))

@@ -1,0 +1,599 @@
+"""The pybullet world: arena, obstacles, chargers, e-pucks, people and clutter.
+
+``World`` owns one pybullet client (DIRECT, or GUI on request) and passes its id to
+every call, so several worlds can live in one process. It steps physics at
+``physics_hz`` and everything else (people, charging, tasks, sensors) at ``control_hz``;
+a control period that is not a whole number of physics steps is a ``ConfigError``.
+
+Ground truth lives here and nowhere else: poses, path lengths, energy drawn and charged,
+depletions, contacts classified as robot-static, robot-robot or robot-person (counted
+at contact onset, each with its time), clutter picked and delivered, and task completion
+(a visit task is done when a robot has stayed within ``VISIT_TOLERANCE_M`` of its point,
+nearly still, for its service time; a collect task when its item is released inside its
+drop zone). All randomness (IR noise, people) comes from generators seeded by ``seed``.
+
+Battery model (per physics step): drawn power = electronics + camera (while streaming)
++ per motor (stepper draw growing with |omega|, plus |torque x omega| / efficiency, with
+torque and omega read from the joints). At zero charge the motors stop and the robot is
+marked depleted. A robot charges only while its centre is on a charger pad that no other
+robot holds; it then gains the charger's power (the drawn power still comes out).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet as p
+
+from models.constants import EPUCK
+from models.errors import ConfigError
+from models.scenario import Scenario
+from twin.epuck import EPuckBody, create_epuck, set_wheel_targets
+from twin.people import PersonMotion
+
+VISIT_TOLERANCE_M = 0.06
+VISIT_MAX_SPEED_MPS = 0.02
+GRIP_RANGE_M = 0.06
+CLUTTER_SIZE_M = 0.02
+
+# MAVLink BATTERY_STATUS.charge_state values and PX4's thresholds (REFERENCE.md).
+CHARGE_OK, CHARGE_LOW, CHARGE_CRITICAL, CHARGE_EMERGENCY, CHARGE_FAILED, CHARGE_CHARGING = 1, 2, 3, 4, 5, 7
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    physics_hz: int = 240  # [Hz]
+    control_hz: int = 20  # [Hz]; must divide physics_hz
+    camera_hz: float = 5.0  # [Hz]; 0 disables the camera; must divide control_hz
+    camera_width_px: int = EPUCK.camera_width_px
+    camera_height_px: int = EPUCK.camera_height_px
+    ir_noise: bool = True
+    seed: int = 0
+    gui: bool = False
+    # Bullet's default is 50. Measured here: 20 keeps straight-line speed and turn rate
+    # within 1 % of the kinematic values (the tests hold them to 5 %) at 60 % of the cost.
+    solver_iterations: int = 20
+
+    def __post_init__(self) -> None:
+        if self.physics_hz <= 0 or self.control_hz <= 0:
+            raise ConfigError(f"rates must be positive, got physics {self.physics_hz} Hz, control {self.control_hz} Hz")
+        if self.physics_hz % self.control_hz:
+            raise ConfigError(
+                f"control period must be a whole number of physics steps: {self.physics_hz} Hz / "
+                f"{self.control_hz} Hz = {self.physics_hz / self.control_hz:.3f}"
+            )
+        if self.camera_hz < 0 or (self.camera_hz and abs(self.control_hz / self.camera_hz - round(self.control_hz / self.camera_hz)) > 1e-9):
+            raise ConfigError(f"camera rate {self.camera_hz} Hz must divide the control rate {self.control_hz} Hz")
+        for name in ("camera_width_px", "camera_height_px"):
+            value = getattr(self, name)
+            if not 8 <= value <= EPUCK.camera_max_px:
+                raise ConfigError(f"{name} must be in [8, {EPUCK.camera_max_px}], got {value}")
+
+    @property
+    def substeps(self) -> int:
+        return self.physics_hz // self.control_hz
+
+    @property
+    def control_period_s(self) -> float:
+        return 1.0 / self.control_hz
+
+    @property
+    def camera_every_ticks(self) -> int:
+        return int(round(self.control_hz / self.camera_hz)) if self.camera_hz else 0
+
+
+@dataclass(frozen=True)
+class Event:
+    """One ground-truth event. ``kind``: collision, pick, drop, deliver, task_done,
+    charge_start, charge_stop, depleted, disconnect, reconnect."""
+
+    time_s: float
+    kind: str
+    robot_id: int
+    other: str = ""
+    detail: str = ""
+
+
+@dataclass(frozen=True)
+class RobotTruth:
+    """A snapshot of one robot's ground truth."""
+
+    id: int
+    x_m: float
+    y_m: float
+    yaw_rad: float
+    vx_mps: float
+    vy_mps: float
+    yaw_rate_radps: float
+    soc_frac: float
+    energy_used_j: float
+    energy_charged_j: float
+    power_w: float
+    path_length_m: float
+    depleted: bool
+    charging: bool
+    charger: str | None
+    holding: str | None
+    charge_time_s: float
+    charge_cost: float
+    wheel_speeds_radps: tuple[float, float]
+
+
+@dataclass
+class _Robot:
+    id: int
+    body: EPuckBody
+    capacity_j: float
+    energy_j: float
+    command: tuple[float, float] = (0.0, 0.0)
+    energy_used_j: float = 0.0
+    energy_charged_j: float = 0.0
+    power_w: float = 0.0
+    path_length_m: float = 0.0
+    last_xy: tuple[float, float] = (0.0, 0.0)
+    depleted: bool = False
+    charger: str | None = None
+    holding: str | None = None
+    charge_time_s: float = 0.0
+    charge_cost: float = 0.0
+    camera_on: bool = False  # streaming (draws camera power); on by default when cameras are enabled
+    enabled: bool = True  # False while its bridge client is disconnected
+    contacts: set = field(default_factory=set)
+
+
+@dataclass
+class _Clutter:
+    id: str
+    body: int
+    x_m: float
+    y_m: float
+    drop_zone: str
+    held_by: int | None = None
+    delivered: bool = False
+
+
+class World:
+    """One simulated arena. Use as a context manager; ``close()`` is safe to call twice."""
+
+    def __init__(self, scenario: Scenario, config: WorldConfig | None = None) -> None:
+        self.scenario = scenario
+        self.config = config or WorldConfig()
+        self.tick = 0
+        self.events: list[Event] = []
+        self._rng = np.random.default_rng(self.config.seed)
+        self._client = p.connect(p.GUI if self.config.gui else p.DIRECT)
+        self._closed = False
+        cid = self._client
+        p.resetSimulation(physicsClientId=cid)
+        p.setGravity(0, 0, -9.81, physicsClientId=cid)
+        p.setPhysicsEngineParameter(
+            fixedTimeStep=1.0 / self.config.physics_hz, deterministicOverlappingPairs=1,
+            numSolverIterations=self.config.solver_iterations, physicsClientId=cid,
+        )
+        self._kind_of_body: dict[int, tuple[str, str]] = {}
+        self._build_static()
+        self.robots: dict[int, _Robot] = {}
+        for index, robot in enumerate(scenario.robots):
+            body = create_epuck(cid, robot.start.x_m, robot.start.y_m, robot.start.yaw_rad, index)
+            capacity = robot.battery_wh * 3600.0
+            self.robots[robot.id] = _Robot(robot.id, body, capacity, capacity * robot.soc_frac,
+                                           last_xy=(robot.start.x_m, robot.start.y_m),
+                                           camera_on=self.config.camera_hz > 0)
+            self._kind_of_body[body.body_id] = ("robot", str(robot.id))
+        self._robot_of_body = {r.body.body_id: rid for rid, r in self.robots.items()}
+        self._people = [PersonMotion(person, scenario, self.config.seed) for person in scenario.people]
+        self._person_bodies = [self._create_person(person) for person in scenario.people]
+        for person, body in zip(scenario.people, self._person_bodies):
+            self._kind_of_body[body] = ("person", person.id)
+        self.clutter: dict[str, _Clutter] = {}
+        for item in scenario.clutter:
+            body = self._visual_box(item.x_m, item.y_m, CLUTTER_SIZE_M / 2, (0.9, 0.15, 0.15, 1.0))
+            self.clutter[item.id] = _Clutter(item.id, body, item.x_m, item.y_m, item.drop_zone)
+        self.charger_occupant: dict[str, int | None] = {c.id: None for c in scenario.chargers}
+        self.tasks_done: dict[str, tuple[float, int]] = {}
+        self._dwell_s: dict[tuple[str, int], float] = {}
+        # settle the bodies on the floor before time starts
+        for _ in range(self.config.substeps):
+            p.stepSimulation(physicsClientId=cid)
+
+    # -- construction ------------------------------------------------------------------
+
+    def _build_static(self) -> None:
+        cid = self._client
+        arena = self.scenario.arena
+        plane = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid)
+        floor_visual = p.createVisualShape(
+            p.GEOM_BOX, halfExtents=[arena.width_m / 2, arena.height_m / 2, 0.0005],
+            visualFramePosition=[arena.width_m / 2, arena.height_m / 2, -0.0005],
+            rgbaColor=[0.78, 0.78, 0.74, 1.0], physicsClientId=cid,
+        )
+        self.floor_id = p.createMultiBody(0, plane, floor_visual, physicsClientId=cid)
+        p.changeDynamics(self.floor_id, -1, lateralFriction=1.0, physicsClientId=cid)
+        self._kind_of_body[self.floor_id] = ("floor", "floor")
+        t = 0.02  # wall thickness [m]
+        h = arena.wall_height_m
+        walls = {
+            "wall-south": ([arena.width_m / 2, -t / 2], [arena.width_m / 2 + t, t / 2]),
+            "wall-north": ([arena.width_m / 2, arena.height_m + t / 2], [arena.width_m / 2 + t, t / 2]),
+            "wall-west": ([-t / 2, arena.height_m / 2], [t / 2, arena.height_m / 2 + t]),
+            "wall-east": ([arena.width_m + t / 2, arena.height_m / 2], [t / 2, arena.height_m / 2 + t]),
+        }
+        for name, (center, half) in walls.items():
+            body = self._static_box(center, [half[0], half[1], h / 2], h / 2, 0.0, (0.6, 0.6, 0.65, 1.0))
+            self._kind_of_body[body] = ("static", name)
+        for obstacle in self.scenario.obstacles:
+            color = (*obstacle.color, 1.0)
+            if obstacle.kind == "box":
+                body = self._static_box(
+                    [obstacle.x_m, obstacle.y_m], [obstacle.size_x_m / 2, obstacle.size_y_m / 2, obstacle.height_m / 2],
+                    obstacle.height_m / 2, math.radians(obstacle.yaw_deg), color,
+                )
+            else:
+                col = p.createCollisionShape(p.GEOM_CYLINDER, radius=obstacle.radius_m, height=obstacle.height_m,
+                                             physicsClientId=cid)
+                vis = p.createVisualShape(p.GEOM_CYLINDER, radius=obstacle.radius_m, length=obstacle.height_m,
+                                          rgbaColor=list(color), physicsClientId=cid)
+                body = p.createMultiBody(0, col, vis, [obstacle.x_m, obstacle.y_m, obstacle.height_m / 2],
+                                         physicsClientId=cid)
+            self._kind_of_body[body] = ("static", obstacle.id)
+        for charger in self.scenario.chargers:  # flat, visual only: robots drive onto the pad
+            vis = p.createVisualShape(p.GEOM_CYLINDER, radius=charger.pad_radius_m, length=0.001,
+                                      rgbaColor=[0.95, 0.8, 0.1, 1.0], physicsClientId=cid)
+            p.createMultiBody(0, -1, vis, [charger.pose.x_m, charger.pose.y_m, 0.0006], physicsClientId=cid)
+        for zone in self.scenario.drop_zones:
+            vis = p.createVisualShape(p.GEOM_BOX, halfExtents=[zone.size_x_m / 2, zone.size_y_m / 2, 0.0005],
+                                      rgbaColor=[0.3, 0.8, 0.4, 1.0], physicsClientId=cid)
+            p.createMultiBody(0, -1, vis, [zone.x_m, zone.y_m, 0.0005], physicsClientId=cid)
+
+    def _static_box(self, center, half_extents, z, yaw, color) -> int:
+        cid = self._client
+        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half_extents, physicsClientId=cid)
+        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half_extents, rgbaColor=list(color), physicsClientId=cid)
+        return p.createMultiBody(0, col, vis, [center[0], center[1], z], p.getQuaternionFromEuler([0, 0, yaw]),
+                                 physicsClientId=cid)
+
+    def _visual_box(self, x, y, half, color) -> int:
+        cid = self._client
+        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=[half, half, half], rgbaColor=list(color), physicsClientId=cid)
+        return p.createMultiBody(0, -1, vis, [x, y, half], physicsClientId=cid)
+
+    def _create_person(self, person) -> int:
+        cid = self._client
+        x, y = person.start
+        if person.shape == "box":
+            half = [person.radius_m, person.radius_m, person.height_m / 2]
+            col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid)
+            vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=[0.2, 0.3, 0.8, 1], physicsClientId=cid)
+        else:
+            col = p.createCollisionShape(p.GEOM_CYLINDER, radius=person.radius_m, height=person.height_m,
+                                         physicsClientId=cid)
+            vis = p.createVisualShape(p.GEOM_CYLINDER, radius=person.radius_m, length=person.height_m,
+                                      rgbaColor=[0.2, 0.3, 0.8, 1], physicsClientId=cid)
+        return p.createMultiBody(0, col, vis, [x, y, person.height_m / 2], physicsClientId=cid)
+
+    # -- lifecycle -------------------------------------------------------------------
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            p.disconnect(physicsClientId=self._client)
+
+    def __enter__(self) -> "World":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @property
+    def client_id(self) -> int:
+        return self._client
+
+    @property
+    def sim_time_s(self) -> float:
+        return self.tick / self.config.control_hz
+
+    @property
+    def time_usec(self) -> int:
+        return self.tick * 1_000_000 // self.config.control_hz
+
+    # -- commands ----------------------------------------------------------------------
+
+    def set_wheel_speeds(self, robot_id: int, left_radps: float, right_radps: float) -> None:
+        """Command both wheels [rad/s]; clipped to the motor limit; applied at the next step."""
+        limit = EPUCK.max_wheel_speed_radps
+        left = float(np.clip(left_radps, -limit, limit)) if math.isfinite(left_radps) else 0.0
+        right = float(np.clip(right_radps, -limit, limit)) if math.isfinite(right_radps) else 0.0
+        self.robots[robot_id].command = (left, right)
+
+    def set_enabled(self, robot_id: int, enabled: bool, why: str = "") -> None:
+        """Disable a robot whose controller is gone (its motors stop) or enable it again."""
+        robot = self.robots[robot_id]
+        if robot.enabled != enabled:
+            robot.enabled = enabled
+            self.events.append(Event(self.sim_time_s, "reconnect" if enabled else "disconnect", robot_id, detail=why))
+            if not enabled:
+                robot.command = (0.0, 0.0)
+
+    def set_camera_streaming(self, robot_id: int, on: bool) -> None:
+        self.robots[robot_id].camera_on = on
+
+    def gripper(self, robot_id: int, grab: bool) -> tuple[bool, str]:
+        """Grab the nearest free clutter item within ``GRIP_RANGE_M`` or release the held one."""
+        robot = self.robots[robot_id]
+        x, y, _ = self._pose(robot)
+        if grab:
+            if robot.holding:
+                return False, f"already holding {robot.holding}"
+            free = [c for c in self.clutter.values() if c.held_by is None and not c.delivered]
+            near = [(math.dist((x, y), (c.x_m, c.y_m)), c) for c in free]
+            near = [(d, c) for d, c in near if d <= GRIP_RANGE_M]
+            if not near:
+                return False, f"no clutter within {GRIP_RANGE_M * 100:.0f} cm"
+            _, item = min(near, key=lambda dc: dc[0])
+            item.held_by = robot_id
+            robot.holding = item.id
+            self.events.append(Event(self.sim_time_s, "pick", robot_id, item.id))
+            self._place_held(robot)
+            return True, f"picked {item.id}"
+        if not robot.holding:
+            return False, "not holding anything"
+        item = self.clutter[robot.holding]
+        robot.holding = None
+        item.held_by = None
+        item.x_m, item.y_m = x, y
+        p.resetBasePositionAndOrientation(item.body, [x, y, CLUTTER_SIZE_M / 2], [0, 0, 0, 1], physicsClientId=self._client)
+        zone = self.scenario.drop_zone(item.drop_zone)
+        if zone.contains(x, y):
+            item.delivered = True
+            self.events.append(Event(self.sim_time_s, "deliver", robot_id, item.id, zone.id))
+            for task in self.scenario.tasks:
+                if task.kind == "collect" and task.clutter == item.id and task.id not in self.tasks_done:
+                    self.tasks_done[task.id] = (self.sim_time_s, robot_id)
+                    self.events.append(Event(self.sim_time_s, "task_done", robot_id, task.id))
+            return True, f"delivered {item.id} to {zone.id}"
+        self.events.append(Event(self.sim_time_s, "drop", robot_id, item.id))
+        return True, f"dropped {item.id} outside its drop zone {zone.id}"
+
+    # -- stepping ------------------------------------------------------------------------
+
+    def step(self) -> None:
+        """Advance one control period."""
+        cid = self._client
+        dt_ctrl = self.config.control_period_s
+        for motion, body in zip(self._people, self._person_bodies):
+            motion.advance(dt_ctrl)
+            p.resetBasePositionAndOrientation(
+                body, [motion.x_m, motion.y_m, motion.person.height_m / 2],
+                p.getQuaternionFromEuler([0, 0, motion.heading_rad]), physicsClientId=cid,
+            )
+        for robot in self.robots.values():
+            left, right = robot.command if (robot.enabled and not robot.depleted) else (0.0, 0.0)
+            set_wheel_targets(robot.body, left, right)
+        dt = 1.0 / self.config.physics_hz
+        energy_before = {rid: r.energy_used_j for rid, r in self.robots.items()}
+        for _ in range(self.config.substeps):
+            p.stepSimulation(physicsClientId=cid)
+            self._contacts()
+            self._drain(dt)
+        self.tick += 1
+        for robot in self.robots.values():
+            robot.power_w = (robot.energy_used_j - energy_before[robot.id]) / dt_ctrl
+        self._charge(dt_ctrl)
+        self._track(dt_ctrl)
+
+    def _contacts(self) -> None:
+        """Classify contacts that began this physics step (one query for the whole world)."""
+        now = self.tick / self.config.control_hz
+        touching: dict[int, set[int]] = {rid: set() for rid in self.robots}
+        floor = self.floor_id
+        for contact in p.getContactPoints(physicsClientId=self._client):
+            a, b = contact[1], contact[2]
+            if a == floor or b == floor:
+                continue
+            for this, other in ((a, b), (b, a)):
+                rid = self._robot_of_body.get(this)
+                if rid is not None:
+                    touching[rid].add(other)
+        for robot in self.robots.values():
+            current = touching[robot.id]
+            for other in current - robot.contacts:
+                kind, name = self._kind_of_body.get(other, ("static", str(other)))
+                if kind == "robot":
+                    if int(name) < robot.id:
+                        continue  # a robot pair is counted once, by the robot with the smaller id
+                    self.events.append(Event(now, "collision", robot.id, name, "robot"))
+                else:
+                    self.events.append(Event(now, "collision", robot.id, name, kind))
+            robot.contacts = current
+
+    def _drain(self, dt: float) -> None:
+        cid = self._client
+        for robot in self.robots.values():
+            if robot.depleted:
+                continue
+            states = p.getJointStates(robot.body.body_id, [0, 1], physicsClientId=cid)
+            power = EPUCK.electronics_power_w + (EPUCK.camera_power_w if robot.camera_on else 0.0)
+            for state in states:
+                power += EPUCK.motor_electrical_power_w(state[1], state[3])
+            used = power * dt
+            robot.energy_used_j += used
+            robot.energy_j -= used
+            if robot.energy_j <= 0.0:
+                robot.energy_j = 0.0
+                robot.depleted = True
+                set_wheel_targets(robot.body, 0.0, 0.0)
+                self.events.append(Event(self.tick / self.config.control_hz, "depleted", robot.id))
+
+    def _charge(self, dt: float) -> None:
+        on_pad: dict[int, str | None] = {}
+        for robot in self.robots.values():
+            x, y, _ = self._pose(robot)
+            on_pad[robot.id] = next(
+                (c.id for c in self.scenario.chargers if math.dist((x, y), c.pose.xy) <= c.pad_radius_m), None
+            )
+        for charger_id, occupant in list(self.charger_occupant.items()):
+            if occupant is not None and on_pad[occupant] != charger_id:
+                self.charger_occupant[charger_id] = None
+                self.robots[occupant].charger = None
+                self.events.append(Event(self.sim_time_s, "charge_stop", occupant, charger_id))
+        for robot in self.robots.values():
+            pad = on_pad[robot.id]
+            if pad is not None and self.charger_occupant[pad] is None:
+                self.charger_occupant[pad] = robot.id
+                robot.charger = pad
+                self.events.append(Event(self.sim_time_s, "charge_start", robot.id, pad))
+        for charger in self.scenario.chargers:
+            occupant = self.charger_occupant[charger.id]
+            if occupant is None:
+                continue
+            robot = self.robots[occupant]
+            room = robot.capacity_j - robot.energy_j
+            gained = min(charger.power_w * dt, room)
+            if gained <= 0:
+                continue
+            robot.energy_j += gained
+            robot.energy_charged_j += gained
+            robot.charge_time_s += dt
+            if self.scenario.tariff is not None:
+                robot.charge_cost += gained / 3.6e6 * self.scenario.tariff.price_at(self.sim_time_s)
+            if robot.depleted and robot.energy_j > 0:
+                robot.depleted = False  # revived on the pad; the depletion stays in the record
+
+    def _track(self, dt: float) -> None:
+        for robot in self.robots.values():
+            x, y, _ = self._pose(robot)
+            robot.path_length_m += math.dist((x, y), robot.last_xy)
+            robot.last_xy = (x, y)
+            if robot.holding:
+                self._place_held(robot)
+        for task in self.scenario.tasks:
+            if task.kind != "visit" or task.id in self.tasks_done:
+                continue
+            for robot in self.robots.values():
+                key = (task.id, robot.id)
+                x, y = robot.last_xy
+                (vx, vy, _), _ = p.getBaseVelocity(robot.body.body_id, physicsClientId=self._client)
+                if math.dist((x, y), (task.x_m, task.y_m)) <= VISIT_TOLERANCE_M and math.hypot(vx, vy) <= VISIT_MAX_SPEED_MPS:
+                    self._dwell_s[key] = self._dwell_s.get(key, 0.0) + dt
+                    if self._dwell_s[key] >= max(task.service_s, dt) - 1e-9:
+                        self.tasks_done[task.id] = (self.sim_time_s, robot.id)
+                        self.events.append(Event(self.sim_time_s, "task_done", robot.id, task.id))
+                        break
+                else:
+                    self._dwell_s.pop(key, None)
+
+    def _place_held(self, robot: _Robot) -> None:
+        x, y, _ = self._pose(robot)
+        item = self.clutter[robot.holding]  # type: ignore[index]
+        item.x_m, item.y_m = x, y
+        p.resetBasePositionAndOrientation(item.body, [x, y, EPUCK.body_height_m + CLUTTER_SIZE_M / 2], [0, 0, 0, 1],
+                                          physicsClientId=self._client)
+
+    # -- sensing ---------------------------------------------------------------------------
+
+    def _pose(self, robot: _Robot) -> tuple[float, float, float]:
+        (x, y, _), q = p.getBasePositionAndOrientation(robot.body.body_id, physicsClientId=self._client)
+        return x, y, p.getEulerFromQuaternion(q)[2]
+
+    def robot_truth(self, robot_id: int) -> RobotTruth:
+        robot = self.robots[robot_id]
+        x, y, yaw = self._pose(robot)
+        (vx, vy, _), (_, _, wz) = p.getBaseVelocity(robot.body.body_id, physicsClientId=self._client)
+        return RobotTruth(
+            id=robot_id, x_m=x, y_m=y, yaw_rad=yaw, vx_mps=vx, vy_mps=vy, yaw_rate_radps=wz,
+            soc_frac=robot.energy_j / robot.capacity_j, energy_used_j=robot.energy_used_j,
+            energy_charged_j=robot.energy_charged_j, power_w=robot.power_w, path_length_m=robot.path_length_m,
+            depleted=robot.depleted, charging=robot.charger is not None and robot.energy_j < robot.capacity_j,
+            charger=robot.charger, holding=robot.holding, charge_time_s=robot.charge_time_s,
+            charge_cost=robot.charge_cost, wheel_speeds_radps=robot.command,
+        )
+
+    def charge_state(self, robot_id: int) -> int:
+        """MAVLink ``MAV_BATTERY_CHARGE_STATE`` of a robot's battery."""
+        truth = self.robot_truth(robot_id)
+        if truth.charging:
+            return CHARGE_CHARGING
+        if truth.depleted:
+            return CHARGE_FAILED
+        if truth.soc_frac <= 0.05:
+            return CHARGE_EMERGENCY
+        if truth.soc_frac <= 0.07:
+            return CHARGE_CRITICAL
+        if truth.soc_frac <= 0.15:
+            return CHARGE_LOW
+        return CHARGE_OK
+
+    def ir_ranges(self, robot_ids: list[int] | None = None) -> dict[int, np.ndarray]:
+        """IR distances [m] from each robot's rim, ps0..ps7; ``inf`` where nothing is in range.
+
+        One batched ray cast for all robots; seeded Gaussian noise on the hits.
+        """
+        ids = list(self.robots) if robot_ids is None else robot_ids
+        if not ids:
+            return {}
+        angles = np.array(EPUCK.ir_angles_rad)
+        starts, ends = [], []
+        r0 = EPUCK.body_radius_m + 0.0005
+        for rid in ids:
+            x, y, yaw = self._pose(self.robots[rid])
+            c, s = np.cos(yaw + angles), np.sin(yaw + angles)
+            z = EPUCK.ir_height_m
+            starts += [[x + r0 * ci, y + r0 * si, z] for ci, si in zip(c, s)]
+            ends += [[x + (r0 + EPUCK.ir_range_m) * ci, y + (r0 + EPUCK.ir_range_m) * si, z] for ci, si in zip(c, s)]
+        hits = p.rayTestBatch(starts, ends, physicsClientId=self._client)
+        fractions = np.array([h[2] if h[0] >= 0 else np.inf for h in hits]).reshape(len(ids), 8)
+        distances = fractions * EPUCK.ir_range_m
+        if self.config.ir_noise:
+            noise = self._rng.normal(0.0, EPUCK.ir_noise_std_m, distances.shape)
+            finite = np.isfinite(distances)
+            distances[finite] = np.clip(distances[finite] + noise[finite], 0.0, EPUCK.ir_range_m)
+        return {rid: distances[i] for i, rid in enumerate(ids)}
+
+    def camera_rgb(self, robot_id: int) -> np.ndarray:
+        """The robot's forward camera as an RGB uint8 array [height, width, 3] (TinyRenderer)."""
+        x, y, yaw = self._pose(self.robots[robot_id])
+        w, h = self.config.camera_width_px, self.config.camera_height_px
+        c, s = math.cos(yaw), math.sin(yaw)
+        eye = [x + (EPUCK.body_radius_m - 0.003) * c, y + (EPUCK.body_radius_m - 0.003) * s, EPUCK.camera_height_m]
+        target = [eye[0] + c, eye[1] + s, EPUCK.camera_height_m]
+        view = p.computeViewMatrix(eye, target, [0, 0, 1], physicsClientId=self._client)
+        aspect = w / h
+        fov_v = math.degrees(2.0 * math.atan(math.tan(EPUCK.camera_fov_rad / 2.0) / aspect))
+        proj = p.computeProjectionMatrixFOV(fov_v, aspect, 0.005, 5.0, physicsClientId=self._client)
+        _, _, rgba, _, _ = p.getCameraImage(
+            w, h, view, proj, renderer=p.ER_TINY_RENDERER, flags=p.ER_NO_SEGMENTATION_MASK,
+            physicsClientId=self._client,
+        )
+        return np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)[:, :, :3].copy()
+
+    def camera_due(self) -> bool:
+        """Whether this tick is a camera tick."""
+        every = self.config.camera_every_ticks
+        return bool(every) and self.tick % every == 0
+
+    def body_poses(self) -> dict[str, tuple[float, float, float, float]]:
+        """Every moving body's pose: name -> (x, y, z, yaw). Robots as ``robot/<id>``."""
+        out = {}
+        for robot in self.robots.values():
+            (x, y, z), q = p.getBasePositionAndOrientation(robot.body.body_id, physicsClientId=self._client)
+            out[f"robot/{robot.id}"] = (x, y, z, p.getEulerFromQuaternion(q)[2])
+        for motion in self._people:
+            out[f"person/{motion.person.id}"] = (motion.x_m, motion.y_m, motion.person.height_m / 2, motion.heading_rad)
+        for item in self.clutter.values():
+            out[f"clutter/{item.id}"] = (item.x_m, item.y_m, CLUTTER_SIZE_M / 2, 0.0)
+        return out
+
+    def person_states(self) -> list[tuple[str, float, float, float, float]]:
+        """(id, x, y, vx, vy) of every person."""
+        return [(m.person.id, m.x_m, m.y_m, *m.velocity_mps) for m in self._people]
+
+    # -- summaries ------------------------------------------------------------------------
+
+    def collision_counts(self) -> dict[str, int]:
+        counts = {"static": 0, "robot": 0, "person": 0}
+        for event in self.events:
+            if event.kind == "collision":
+                counts[event.detail] += 1
+        return counts
