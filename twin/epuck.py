@@ -101,9 +101,10 @@ def create_epuck(client_id: int, x_m: float, y_m: float, yaw_rad: float, color_i
         linkJointAxis=[[0, 1, 0], [0, 1, 0]],
         physicsClientId=client_id,
     )
-    # Skids and chassis slide freely; wheels grip.
+    # Skids and chassis slide freely; wheels grip. A robot never sleeps: Bullet skips
+    # contacts between a sleeping body and a moved static one (a person walking into it).
     p.changeDynamics(body, -1, lateralFriction=0.0, spinningFriction=0.0, rollingFriction=0.0,
-                     physicsClientId=client_id)
+                     activationState=p.ACTIVATION_STATE_DISABLE_SLEEPING, physicsClientId=client_id)
     for wheel in (LEFT_WHEEL, RIGHT_WHEEL):
         p.changeDynamics(body, wheel, lateralFriction=1.0, spinningFriction=0.001, rollingFriction=0.0,
                          jointDamping=0.0, physicsClientId=client_id)
