@@ -15,10 +15,14 @@ from __future__ import annotations
 
 import socket
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import common as mavlink
 
 from models.errors import ConfigError
+
+if TYPE_CHECKING:
+    from models.signing import SigningKey
 
 Message = mavlink.MAVLink_message
 SOCKET_BUFFER_BYTES = 4 * 1024 * 1024
@@ -26,17 +30,44 @@ MAX_DATAGRAM_BYTES = 65_507
 
 
 class MavCodec:
-    """Packs and parses MAVLink 2 messages for one (system, component)."""
+    """Packs and parses MAVLink 2 messages for one (system, component).
 
-    def __init__(self, system_id: int, component_id: int) -> None:
+    With a ``key`` every packet sent is signed and every packet received must carry a
+    valid signature with a fresh timestamp (``models.signing``); without one the codec
+    neither signs nor checks (the bridge, which never leaves the robot, runs that way).
+    """
+
+    def __init__(self, system_id: int, component_id: int, key: "SigningKey | None" = None, link_id: int = 0) -> None:
+        from models.signing import SecureMAVLink, TimestampStore, enable_signing, state_path_for
+
         self.system_id = system_id
         self.component_id = component_id
-        self._mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self._mav = SecureMAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self._mav.robust_parsing = True
         self.bad_messages = 0
+        self.signed = key is not None
+        self._store = TimestampStore(state_path_for(key, system_id, component_id) if key else None)
+        if key is not None:
+            enable_signing(self._mav, key, link_id, self._store)
+
+    @property
+    def signing_stats(self):
+        return self._mav.signing_stats
 
     def pack(self, message: Message) -> bytes:
+        if self.signed:
+            from models.signing import now_units
+
+            self._mav.signing.timestamp = max(self._mav.signing.timestamp, now_units())
+            data = message.pack(self._mav)
+            self._store.save(self._mav.signing.timestamp)
+            return data
         return message.pack(self._mav)
+
+    def close(self) -> None:
+        """Persist the signing timestamp (safe to call twice)."""
+        if self.signed:
+            self._store.save(self._mav.signing.timestamp, force=True)
 
     def parse(self, data: bytes) -> list[Message]:
         """All complete, CRC-valid messages in ``data`` (bad ones are counted, not returned)."""
@@ -48,7 +79,8 @@ class MavCodec:
         good = []
         for message in messages:
             if message.get_type() == "BAD_DATA":
-                self.bad_messages += 1
+                if "signature" not in str(getattr(message, "reason", "")):
+                    self.bad_messages += 1  # signature rejections are counted in signing_stats
             else:
                 good.append(message)
         return good

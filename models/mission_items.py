@@ -1,0 +1,134 @@
+"""Mission items as the fleet link carries them, and their checks against a scenario.
+
+One mission is a list of ``MissionItem`` in world metres; on the wire each is a
+``MISSION_ITEM_INT`` in ``MAV_FRAME_LOCAL_NED`` with x = north and y = east in metres x 1e4
+(``models.frames``: north = world y, east = world x).
+
+Supported commands:
+
+| command | params | meaning |
+| --- | --- | --- |
+| ``MAV_CMD_NAV_WAYPOINT`` (16) | param1 = service time [s] at the point | go there, then stay |
+| ``MAV_CMD_DO_GRIPPER`` (211) | param1 = gripper instance (1), param2 = 1 grab / 0 release | at the current point |
+| ``MAV_CMD_NAV_RETURN_TO_LAUNCH`` (20) | none | go to the robot's home charger |
+| ``MAV_CMD_DOCK_AND_CHARGE`` = ``MAV_CMD_USER_1`` (31010) | param1 = charger index (file order), param2 = target SoC [%] | dock at that charger and charge |
+
+``check_item`` returns the ``MAV_MISSION_RESULT`` for an item (``MAV_MISSION_ACCEPTED``
+when fine) with a reason a person can act on; the agent uses it to accept or reject an
+upload, the ground to check a mission before sending it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from models.frames import ned_to_world, world_to_ned
+from models.scenario import Scenario
+
+MAV_CMD_DOCK_AND_CHARGE = mavlink.MAV_CMD_USER_1
+SUPPORTED_COMMANDS = {
+    mavlink.MAV_CMD_NAV_WAYPOINT: "NAV_WAYPOINT",
+    mavlink.MAV_CMD_DO_GRIPPER: "DO_GRIPPER",
+    mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: "NAV_RETURN_TO_LAUNCH",
+    MAV_CMD_DOCK_AND_CHARGE: "DOCK_AND_CHARGE",
+}
+POSITIONAL = {mavlink.MAV_CMD_NAV_WAYPOINT}
+SUPPORTED_FRAMES = {mavlink.MAV_FRAME_LOCAL_NED}
+MAX_SERVICE_S = 3600.0
+
+
+@dataclass(frozen=True)
+class MissionItem:
+    """One mission item in world coordinates [m]."""
+
+    command: int
+    x_m: float = 0.0
+    y_m: float = 0.0
+    param1: float = 0.0
+    param2: float = 0.0
+    param3: float = 0.0
+    param4: float = 0.0
+    frame: int = mavlink.MAV_FRAME_LOCAL_NED
+    autocontinue: int = 1
+
+    @classmethod
+    def waypoint(cls, x_m: float, y_m: float, service_s: float = 0.0) -> "MissionItem":
+        return cls(mavlink.MAV_CMD_NAV_WAYPOINT, x_m, y_m, param1=service_s)
+
+    @classmethod
+    def gripper(cls, grab: bool) -> "MissionItem":
+        action = mavlink.GRIPPER_ACTION_GRAB if grab else mavlink.GRIPPER_ACTION_RELEASE
+        return cls(mavlink.MAV_CMD_DO_GRIPPER, param1=1, param2=action)
+
+    @classmethod
+    def return_to_charger(cls) -> "MissionItem":
+        return cls(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+
+    @classmethod
+    def dock_and_charge(cls, charger_index: int, target_soc_pct: float) -> "MissionItem":
+        return cls(MAV_CMD_DOCK_AND_CHARGE, param1=charger_index, param2=target_soc_pct)
+
+    @property
+    def name(self) -> str:
+        return SUPPORTED_COMMANDS.get(self.command, f"command {self.command}")
+
+    def to_wire(self, target_system: int, target_component: int, seq: int, mission_type: int = 0) -> mavlink.MAVLink_mission_item_int_message:
+        north, east, _ = world_to_ned(self.x_m, self.y_m)
+        return mavlink.MAVLink_mission_item_int_message(
+            target_system, target_component, seq, self.frame, self.command, 0, self.autocontinue,
+            self.param1, self.param2, self.param3, self.param4,
+            int(round(north * 1e4)), int(round(east * 1e4)), 0.0, mission_type,
+        )
+
+    @classmethod
+    def from_wire(cls, message) -> "MissionItem":
+        """From a ``MISSION_ITEM_INT`` (or legacy float ``MISSION_ITEM``)."""
+        if message.get_type() == "MISSION_ITEM_INT":
+            north, east = message.x / 1e4, message.y / 1e4
+        else:
+            north, east = message.x, message.y
+        x, y, _ = ned_to_world(north, east)
+        return cls(message.command, round(x, 4), round(y, 4), message.param1, message.param2, message.param3,
+                   message.param4, message.frame, message.autocontinue)
+
+
+def check_item(item: MissionItem, scenario: Scenario, robot_id: int) -> tuple[int, str]:
+    """(``MAV_MISSION_RESULT``, reason) for one item of robot ``robot_id``'s mission."""
+    if item.command not in SUPPORTED_COMMANDS:
+        return mavlink.MAV_MISSION_UNSUPPORTED, (
+            f"command {item.command} is not supported (use {', '.join(f'{n} ({c})' for c, n in SUPPORTED_COMMANDS.items())})"
+        )
+    if item.frame not in SUPPORTED_FRAMES:
+        return mavlink.MAV_MISSION_UNSUPPORTED_FRAME, f"frame {item.frame} is not supported; use MAV_FRAME_LOCAL_NED (1)"
+    params = (item.param1, item.param2, item.param3, item.param4, item.x_m, item.y_m)
+    if not all(math.isfinite(v) for v in params):
+        return mavlink.MAV_MISSION_INVALID_PARAM1, "a parameter is NaN or infinite"
+    if item.command == mavlink.MAV_CMD_NAV_WAYPOINT:
+        if not 0 <= item.param1 <= MAX_SERVICE_S:
+            return mavlink.MAV_MISSION_INVALID_PARAM1, f"service time {item.param1:g} s must be in [0, {MAX_SERVICE_S:g}] s"
+        grid = scenario.grid
+        if not (0 <= item.x_m <= scenario.arena.width_m and 0 <= item.y_m <= scenario.arena.height_m):
+            return mavlink.MAV_MISSION_X_Y_OUT_OF_RANGE, (
+                f"({item.x_m:g}, {item.y_m:g}) m is outside the {scenario.arena.width_m:g} x {scenario.arena.height_m:g} m arena"
+            )
+        if not grid.is_free_xy(item.x_m, item.y_m):
+            blocker = next((o.id for o in scenario.obstacles if float(o.distance_to(item.x_m, item.y_m)) < 0.05), "the wall")
+            return mavlink.MAV_MISSION_X_Y_OUT_OF_RANGE, f"({item.x_m:g}, {item.y_m:g}) m is inside or against {blocker}"
+        start = scenario.robot(robot_id).start.xy
+        if not math.isfinite(grid.distance_field(start)[grid.cell_of(item.x_m, item.y_m)]):
+            return mavlink.MAV_MISSION_X_Y_OUT_OF_RANGE, f"({item.x_m:g}, {item.y_m:g}) m cannot be reached from the robot's area"
+    elif item.command == mavlink.MAV_CMD_DO_GRIPPER:
+        if item.param2 not in (mavlink.GRIPPER_ACTION_GRAB, mavlink.GRIPPER_ACTION_RELEASE):
+            return mavlink.MAV_MISSION_INVALID_PARAM2, f"gripper action {item.param2:g} must be 1 (grab) or 0 (release)"
+    elif item.command == MAV_CMD_DOCK_AND_CHARGE:
+        index = item.param1
+        if index != int(index) or not 0 <= index < len(scenario.chargers):
+            return mavlink.MAV_MISSION_INVALID_PARAM1, (
+                f"charger index {index:g} must be an integer in [0, {len(scenario.chargers) - 1}]"
+            )
+        if not 0 < item.param2 <= 100:
+            return mavlink.MAV_MISSION_INVALID_PARAM2, f"target charge {item.param2:g} % must be in (0, 100]"
+    return mavlink.MAV_MISSION_ACCEPTED, ""
