@@ -1,0 +1,36 @@
+"""From a schedule to one MAVLink mission per robot (items as ``models.mission_items`` defines).
+
+A visit is a waypoint holding for its service time; a collect is a waypoint holding for
+the grab, a gripper grab, a waypoint in the drop zone holding for the release and a
+gripper release; a charging stop is a ``MAV_CMD_DOCK_AND_CHARGE`` at the pad with the
+planned target state of charge. Robots are keyed by their MAVLink system id.
+"""
+
+from __future__ import annotations
+
+from models.mission_items import MissionItem, dock_and_charge, gripper, waypoint
+
+from ground.scheduling.decoder import Schedule
+from ground.scheduling.instance import Instance
+
+
+def mission_items(inst: Instance, schedule: Schedule) -> dict[int, list[MissionItem]]:
+    out: dict[int, list[MissionItem]] = {}
+    for plan in schedule.plans:
+        robot_id = inst.scenario.robots[plan.robot].id
+        items: list[MissionItem] = []
+        for stop in plan.stops:
+            x, y = (float(v) for v in inst.node_xy_m[stop.node])
+            if stop.kind == "charge":
+                items.append(dock_and_charge(len(items), x, y, int(stop.charger), round(100.0 * stop.target_soc_frac, 1)))
+                continue
+            task = inst.scenario.tasks[stop.task]
+            if stop.kind == "task":
+                items.append(waypoint(len(items), x, y, hold_s=float(inst.task_service_s[stop.task])))
+                if task.kind == "collect":
+                    items.append(gripper(len(items), x, y, grab=True))
+            else:  # drop
+                items.append(waypoint(len(items), x, y, hold_s=float(inst.task_release_s[stop.task])))
+                items.append(gripper(len(items), x, y, grab=False))
+        out[robot_id] = items
+    return out
