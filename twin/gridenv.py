@@ -22,8 +22,8 @@ grids or scenarios' occupancy grids), moving obstacles, 8 moves + stay, observat
 
 * progress: +0.1 per cell of static geodesic distance gained (a potential-based shaping
   on the distance field, so it does not change which path is best);
-* time: -0.01 per "tick", the time a straight one-cell move takes at top speed;
-* energy: -0.02 per tick-energy (the energy of a straight one-cell move), from the
+* time: -0.02 per "tick", the time a straight one-cell move takes at top speed;
+* energy: -0.03 per tick-energy (the energy of a straight one-cell move), from the
   e-puck power model in ``models.constants`` -- electronics 0.9 W and camera 0.2 W all
   the time, each motor 0.3 W x |omega|/omega_max plus mechanical power / efficiency
   against a rolling load; a move costs its drive time, a change of heading costs the
@@ -108,8 +108,8 @@ class GeneralReward:
     goal: float = 1.0
     collision: float = -1.0
     progress_per_cell: float = 0.1
-    time_per_tick: float = -0.01
-    energy_per_tick_energy: float = -0.02
+    time_per_tick: float = -0.02
+    energy_per_tick_energy: float = -0.03
 
 
 @dataclass(frozen=True)
@@ -118,6 +118,7 @@ class Paper2Reward:
     collision: float = -1.0
     closer: float = 0.1
     farther: float = -0.1
+    collision_ends: bool = True  # False: the robot stays where it was and the episode goes on
 
 
 # ----------------------------------------------------------------------------- episodes
@@ -532,7 +533,8 @@ class GridVecEnv(VectorEnv):
             self.prev = self.now.copy()
             self._move_movers()
             self._render_movers(idx)
-        terminated = collided | success
+        ends = collided if (self.mode == "general" or self.paper2_reward.collision_ends) else np.zeros(n, dtype=bool)
+        terminated = ends | success
         truncated = ~terminated & (self.steps >= self.max_steps)
         return reward.astype(np.float32), terminated, truncated, success, collided
 
@@ -605,10 +607,11 @@ def _procedural_from_kwargs(kwargs: dict) -> ProceduralMaps:
 
 
 def make_paper2_vec(num_envs: int, seed: int | None = None, scenario: str = "greenhouse",
-                    region: str = "all", max_steps: int = 100) -> GridVecEnv:
+                    region: str = "all", max_steps: int = 100, collision_ends: bool = True) -> GridVecEnv:
     """Paper-2 training env: random start among ``region``'s free cells, every episode."""
     episodes = paper2_episodes(load_scenario(scenario), region, max_steps)
-    env = _RandomEpisodeVecEnv(num_envs, "paper2", episodes=episodes, seed=seed)
+    env = _RandomEpisodeVecEnv(num_envs, "paper2", episodes=episodes, seed=seed,
+                               paper2_reward=Paper2Reward(collision_ends=collision_ends))
     return env
 
 

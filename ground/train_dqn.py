@@ -1,0 +1,532 @@
+"""PDQN (Double DQN + prioritized replay) and plain DQN, one file, CleanRL style.
+
+    python -m ground train --preset pdqn-general          # the agent's general planner
+    python -m ground train --preset paper2-dqn            # the federated paper's DQN, centralised
+    python -m ground train --env-id CartPole-v1 --no-prioritized --no-double
+
+PDQN is the paper's sect. 4.2 (seed 000_*), eq. 9-15:
+
+* eq. 9-12, prioritized replay: see ``ground/replay.py`` (priority |delta| + eps,
+  P proportional to q^alpha, IS weights (M P)^-beta over their max);
+* eq. 13  q_eval = Q(s, a; theta)
+* eq. 14  q_target = r + gamma Q(s', argmax_b Q(s', b; theta); theta^-) -- the online net
+  picks the next action, the target net values it. We multiply the bootstrap by
+  (1 - terminated): the paper's equation omits terminal states; a truncated episode
+  (time limit) still bootstraps;
+* eq. 15  loss = 1/l sum_i v_i (q_eval - q_target)^2 -- the IS-weighted mean square.
+  Gradients are clipped to a norm of ``max_grad_norm`` (ours, for stability);
+* beta is annealed linearly from ``per_beta0`` to 1 over the run (Schaul et al.);
+  the paper says only beta in (0, 1).
+
+Plain DQN is the same loop with ``--no-prioritized --no-double``: uniform replay, weights
+1, target r + gamma max_b Q(s', b; theta^-), so a comparison changes nothing else.
+
+Any Gymnasium env with a Box observation and a Discrete action space works, by id
+(``gymnasium.make_vec``) or by factory ``module:function(num_envs, seed, **env_kwargs)``
+returning a vector env; ours are ``epuck/GridGeneral-v0`` and ``epuck/GridPaper2-v0``.
+Everything is seeded (numpy, torch, envs) and runs on one CPU thread by default.
+Outputs go to ``out_dir/run_name/``: ``config.json``, ``episodes.csv``, ``evals.csv``,
+``summary.json``, ``curves.png``, ``model.pt`` (best evaluation) and ``final.pt``.
+"""
+
+from __future__ import annotations
+
+import csv
+import importlib
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from ground.dataclass_cli import parse_config
+from ground.replay import ReplayBuffer, make_buffer
+from models.errors import ConfigError
+
+
+@dataclass
+class Config:
+    env_id: str = "epuck/GridGeneral-v0"
+    """Gymnasium env id (ours: epuck/GridGeneral-v0, epuck/GridPaper2-v0, or any registered id with a Box observation and Discrete actions), or 'module:function' building a vector env as function(num_envs, seed, **env_kwargs)"""
+    env_kwargs: str = "{}"
+    """JSON keyword arguments for the env factory, e.g. '{"movers": [0, 0]}' (no moving obstacles) or '{"region": "west"}'"""
+    eval_kwargs: str = "{}"
+    """JSON keyword arguments for the evaluation env (defaults to env_kwargs for our envs)"""
+    seed: int = 1
+    """seed of numpy, torch and the training envs"""
+    eval_seed: int = 12345
+    """seed of the held-out evaluation episodes (the same for every training seed)"""
+    total_timesteps: int = 200_000
+    """training budget in env transitions (ignored when total_episodes > 0)"""
+    total_episodes: int = 0
+    """training budget in finished episodes instead (paper 2: 1500); 0 = use total_timesteps"""
+    num_envs: int = 32
+    """parallel envs stepped together"""
+    learning_rate: float = 5e-4
+    """Adam learning rate"""
+    buffer_size: int = 100_000
+    """replay memory capacity M [transitions]"""
+    gamma: float = 0.99
+    """discount factor"""
+    target_network_frequency: int = 2_000
+    """env transitions between hard copies of the online net into the target net"""
+    target_update_episodes: int = 0
+    """if > 0, copy the target every this many finished episodes instead (paper 2: 100)"""
+    batch_size: int = 128
+    """minibatch size l"""
+    start_e: float = 1.0
+    """initial exploration epsilon"""
+    end_e: float = 0.05
+    """final exploration epsilon"""
+    exploration_fraction: float = 0.3
+    """fraction of the budget over which epsilon decays linearly"""
+    learning_starts: int = 2_000
+    """transitions collected before the first gradient step"""
+    train_frequency: int = 4
+    """env transitions per gradient step (replay ratio 1/train_frequency)"""
+    prioritized: bool = True
+    """proportional prioritized replay (eq. 9-12); --no-prioritized = uniform replay"""
+    double: bool = True
+    """Double-DQN target (eq. 14); --no-double = max target of plain DQN"""
+    per_alpha: float = 0.6
+    """PER alpha: 0 uniform, 1 fully greedy (eq. 10)"""
+    per_beta0: float = 0.4
+    """initial PER beta, annealed linearly to 1 (eq. 11-12)"""
+    per_eps: float = 1e-3
+    """PER epsilon added to |delta| (eq. 9)"""
+    hidden: str = "128,128"
+    """hidden layer widths of the Q-network MLP, comma separated"""
+    max_grad_norm: float = 10.0
+    """gradient norm clip (0 = off)"""
+    eval_every: int = 10_000
+    """evaluate every this many transitions (or episodes, with total_episodes)"""
+    eval_episodes: int = 200
+    """held-out episodes per evaluation (our paper-2 env always tests every free start cell)"""
+    success_threshold: float = 0.95
+    """evaluation success rate that counts as 'solved' for steps_to_threshold"""
+    stop_at_threshold: bool = False
+    """stop training as soon as an evaluation reaches success_threshold"""
+    out_dir: str = "runs"
+    """directory for run folders"""
+    run_name: str = ""
+    """run folder name (default: ALGO-ENV-sSEED)"""
+    torch_threads: int = 1
+    """torch CPU threads (keep 1 on shared machines)"""
+    progress: bool = True
+    """show a progress bar"""
+    plots: bool = True
+    """write curves.png"""
+
+    @property
+    def algo(self) -> str:
+        return {(True, True): "pdqn", (False, False): "dqn", (True, False): "per-dqn", (False, True): "ddqn"}[
+            (self.prioritized, self.double)]
+
+    @property
+    def hidden_sizes(self) -> tuple[int, ...]:
+        try:
+            sizes = tuple(int(h) for h in self.hidden.split(",") if h.strip())
+        except ValueError:
+            raise ConfigError(f"--hidden must be comma-separated integers, got {self.hidden!r}") from None
+        if not sizes or min(sizes) < 1:
+            raise ConfigError(f"--hidden needs at least one positive width, got {self.hidden!r}")
+        return sizes
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    # The agent's general planner: maps and moving obstacles it never saw.
+    # gamma 0.95: the progress shaping makes good decisions short-sighted, a shorter horizon
+    # lowers the variance of the targets.
+    "pdqn-general": {"env_id": "epuck/GridGeneral-v0", "total_timesteps": 300_000, "num_envs": 32,
+                     "hidden": "128,128", "eval_every": 20_000, "gamma": 0.95},
+    "dqn-general": {"env_id": "epuck/GridGeneral-v0", "total_timesteps": 300_000, "num_envs": 32,
+                    "hidden": "128,128", "eval_every": 20_000, "gamma": 0.95, "prioritized": False, "double": False},
+    # The federated paper's centralised DQN (seed 001_*): MLP 2-64-64-4, ReLU, Adam 0.003,
+    # gamma 0.9, target copy every 100 episodes, epsilon 1 -> 0.1, 1500 episodes. The paper's
+    # table of buffer and batch sizes did not survive; we use 10 000 and 64, one gradient step
+    # per move, epsilon linear over the first 30 % of the episodes. In training a collision
+    # costs -1 and the robot stays (more experience per episode); every test counts a
+    # collision as a failure.
+    "paper2-dqn": {"env_id": "epuck/GridPaper2-v0", "total_episodes": 1500, "num_envs": 1, "hidden": "64,64",
+                   "env_kwargs": '{"collision_ends": false}', "eval_kwargs": '{"max_steps": 100}',
+                   "learning_rate": 0.003, "gamma": 0.9, "target_update_episodes": 100, "start_e": 1.0,
+                   "end_e": 0.1, "exploration_fraction": 0.3, "buffer_size": 10_000, "batch_size": 64,
+                   "learning_starts": 200, "train_frequency": 1, "prioritized": False, "double": False,
+                   "eval_every": 100, "success_threshold": 1.0, "seed": 2},
+}
+
+
+# ----------------------------------------------------------------------------- envs
+
+
+def make_envs(config: Config) -> tuple[Any, Any, Any]:
+    """(training vector env, evaluation vector env, observation spec or None)."""
+    import gymnasium as gym
+
+    kwargs = json.loads(config.env_kwargs)
+    eval_kwargs = json.loads(config.eval_kwargs) or dict(kwargs)
+    from twin import gridenv
+
+    if config.env_id in gridenv.ENV_IDS:
+        train_fn, eval_fn, _mode = gridenv.ENV_IDS[config.env_id]
+        envs = train_fn(config.num_envs, seed=config.seed, **kwargs)
+        if _mode == "general":
+            eval_env = eval_fn(seed=config.eval_seed, episodes=config.eval_episodes, **eval_kwargs)
+        else:
+            eval_env = eval_fn(seed=config.eval_seed, **{k: v for k, v in eval_kwargs.items() if k != "region"})
+        return envs, eval_env, envs.spec
+    if ":" in config.env_id:
+        module, _, function = config.env_id.partition(":")
+        factory: Callable = getattr(importlib.import_module(module), function)
+        return factory(config.num_envs, config.seed, **kwargs), factory(config.eval_episodes, config.eval_seed, **eval_kwargs), None
+    same_step = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}
+    envs = gym.make_vec(config.env_id, num_envs=config.num_envs, vectorization_mode="sync", vector_kwargs=same_step, **kwargs)
+    eval_env = gym.make_vec(config.env_id, num_envs=config.eval_episodes, vectorization_mode="sync", vector_kwargs=same_step, **eval_kwargs)
+    envs.reset(seed=config.seed)
+    return envs, eval_env, None
+
+
+def check_spaces(envs: Any) -> tuple[int, int]:
+    from gymnasium import spaces
+
+    obs_space, act_space = envs.single_observation_space, envs.single_action_space
+    if not isinstance(obs_space, spaces.Box) or len(obs_space.shape) != 1:
+        raise ConfigError(f"the DQN trainer needs a flat Box observation, got {obs_space}")
+    if not isinstance(act_space, spaces.Discrete):
+        raise ConfigError(f"the DQN trainer needs a Discrete action space, got {act_space}")
+    return int(obs_space.shape[0]), int(act_space.n)
+
+
+# ----------------------------------------------------------------------------- learner
+
+
+def linear_schedule(start: float, end: float, duration: float, t: float) -> float:
+    if duration <= 0:
+        return end
+    return start + (end - start) * min(t / duration, 1.0)
+
+
+def td_target(q_target_next, q_online_next, rewards, dones, gamma: float, double: bool):
+    """Eq. 14 (double) or the max target of plain DQN, as torch tensors ``[B]``."""
+    import torch
+
+    if double:
+        best = q_online_next.argmax(dim=1, keepdim=True)
+        bootstrap = q_target_next.gather(1, best).squeeze(1)
+    else:
+        bootstrap = q_target_next.max(dim=1).values
+    with torch.no_grad():
+        return rewards + gamma * (1.0 - dones) * bootstrap
+
+
+class Learner:
+    """Online and target Q-networks, the optimiser, and one update (eq. 13-15)."""
+
+    def __init__(self, obs_dim: int, n_actions: int, hidden: tuple[int, ...], learning_rate: float,
+                 gamma: float, double: bool, max_grad_norm: float) -> None:
+        import torch
+
+        from models.networks import QNetwork
+
+        self.torch = torch
+        self.q = QNetwork(obs_dim, n_actions, hidden)
+        self.target = QNetwork(obs_dim, n_actions, hidden)
+        self.target.load_state_dict(self.q.state_dict())
+        self.optimizer = torch.optim.Adam(self.q.parameters(), lr=learning_rate)
+        self.gamma = gamma
+        self.double = double
+        self.max_grad_norm = max_grad_norm
+        self.updates = 0
+
+    def act(self, obs: np.ndarray, epsilon: float, rng: np.random.Generator) -> np.ndarray:
+        torch = self.torch
+        with torch.no_grad():
+            greedy = self.q(torch.as_tensor(obs, dtype=torch.float32)).argmax(dim=1).numpy()
+        explore = rng.random(len(obs)) < epsilon
+        return np.where(explore, rng.integers(0, self.q.n_actions, len(obs)), greedy)
+
+    def update(self, batch: dict[str, np.ndarray]) -> tuple[float, np.ndarray]:
+        """One gradient step on a batch; returns (loss, TD errors for the priorities)."""
+        torch = self.torch
+        obs = torch.as_tensor(batch["obs"])
+        next_obs = torch.as_tensor(batch["next_obs"])
+        actions = torch.as_tensor(batch["actions"])
+        rewards = torch.as_tensor(batch["rewards"])
+        dones = torch.as_tensor(batch["dones"])
+        weights = torch.as_tensor(batch["weights"])
+        with torch.no_grad():
+            q_target_next = self.target(next_obs)
+            q_online_next = self.q(next_obs) if self.double else q_target_next
+            target = td_target(q_target_next, q_online_next, rewards, dones, self.gamma, self.double)
+        q_eval = self.q(obs).gather(1, actions.unsqueeze(1)).squeeze(1)  # eq. 13
+        td = q_eval - target
+        loss = (weights * td.pow(2)).mean()  # eq. 15
+        self.optimizer.zero_grad()
+        loss.backward()
+        if self.max_grad_norm > 0:
+            torch.nn.utils.clip_grad_norm_(self.q.parameters(), self.max_grad_norm)
+        self.optimizer.step()
+        self.updates += 1
+        return float(loss.item()), td.detach().numpy()
+
+    def sync_target(self) -> None:
+        self.target.load_state_dict(self.q.state_dict())
+
+
+# ----------------------------------------------------------------------------- evaluation
+
+
+def evaluate(q_fn: Callable[[np.ndarray], np.ndarray], eval_env: Any, seed: int) -> dict[str, float]:
+    """Greedy rollouts: every eval env plays its first episode once.
+
+    Returns success rate, mean return and length; on our grid envs also the mean path
+    length over the optimum (8-connected static geodesic for the general mode, 4-connected
+    shortest path for paper 2) and the fraction of successes on an optimal path.
+    """
+    from twin.gridenv import GridVecEnv
+
+    obs, _ = eval_env.reset(seed=seed)
+    n = eval_env.num_envs
+    grid = isinstance(eval_env, GridVecEnv)
+    episodes = list(eval_env.current) if grid else []
+    returns = np.zeros(n)
+    lengths = np.zeros(n, dtype=np.int64)
+    success = np.zeros(n, dtype=bool)
+    path_m = np.zeros(n)
+    finished = np.zeros(n, dtype=bool)
+    for _ in range(100_000):
+        actions = q_fn(obs).argmax(axis=1)
+        obs, reward, term, trunc, info = eval_env.step(actions)
+        live = ~finished
+        returns += np.where(live, reward, 0.0)
+        lengths += live
+        done = (term | trunc) & live
+        if "is_success" in info:
+            success |= done & np.asarray(info["is_success"], dtype=bool)
+        if "path_m" in info:
+            path_m = np.where(done, info["path_m"], path_m)
+        finished |= done
+        if finished.all():
+            break
+    out = {"success_rate": float(success.mean()), "mean_return": float(returns.mean()),
+           "mean_length": float(lengths.mean())}
+    if grid and success.any():
+        from models.observation import cost_to_go_m
+
+        moves = 4 if eval_env.mode == "paper2" else 8
+        ratios, optimal = [], []
+        for i in np.nonzero(success)[0]:
+            ep = episodes[i]
+            best = cost_to_go_m(ep.occupied, np.array(ep.goal_rc), ep.cell_m, moves=moves)[ep.start_rc]
+            ratios.append(path_m[i] / best)
+            optimal.append(path_m[i] <= best + 1e-9)
+        out["path_over_optimal"] = float(np.mean(ratios))
+        out["optimal_rate"] = float(np.mean(optimal))
+    return out
+
+
+def reference_observations(eval_env: Any, seed: int, count: int = 8) -> np.ndarray:
+    """Real observations from the evaluation env, stored with the model for export parity."""
+    obs, _ = eval_env.reset(seed=seed)
+    return np.asarray(obs[:count], dtype=np.float32)
+
+
+# ----------------------------------------------------------------------------- training
+
+
+def train(config: Config, command: str | None = None) -> dict[str, Any]:
+    """Run one training; returns the summary (also written to ``summary.json``)."""
+    import torch
+    from tqdm import tqdm
+
+    torch.set_num_threads(max(1, config.torch_threads))
+    torch.manual_seed(config.seed)
+    rng = np.random.default_rng(config.seed)
+    envs, eval_env, spec = make_envs(config)
+    obs_dim, n_actions = check_spaces(envs)
+    run_name = config.run_name or f"{config.algo}-{config.env_id.replace('/', '-')}-s{config.seed}"
+    run_dir = Path(config.out_dir) / run_name
+    run_dir.mkdir(parents=True, exist_ok=True)
+    command = command or " ".join(["python -m ground train", *sys.argv[2:]])
+    (run_dir / "config.json").write_text(json.dumps({**asdict(config), "algo": config.algo, "command": command}, indent=2))
+
+    learner = Learner(obs_dim, n_actions, config.hidden_sizes, config.learning_rate, config.gamma,
+                      config.double, config.max_grad_norm)
+    buffer: ReplayBuffer = make_buffer(config.prioritized, config.buffer_size, obs_dim, rng,
+                                       config.per_alpha, config.per_eps)
+    by_episodes = config.total_episodes > 0
+    budget = config.total_episodes if by_episodes else config.total_timesteps
+    q_fn = lambda x: learner.q(torch.as_tensor(x, dtype=torch.float32)).detach().numpy()  # noqa: E731
+
+    episodes_f = (run_dir / "episodes.csv").open("w", newline="")
+    evals_f = (run_dir / "evals.csv").open("w", newline="")
+    ep_writer = csv.writer(episodes_f)
+    ep_writer.writerow(["global_step", "episode", "episode_return", "length", "success"])
+    ev_fields = ["global_step", "episodes", "success_rate", "mean_return", "mean_length", "path_over_optimal",
+                 "optimal_rate", "epsilon", "beta", "loss", "wall_s"]
+    ev_writer = csv.DictWriter(evals_f, fieldnames=ev_fields, extrasaction="ignore")
+    ev_writer.writeheader()
+
+    obs, _ = envs.reset(seed=config.seed)
+    ep_return = np.zeros(config.num_envs)
+    ep_length = np.zeros(config.num_envs, dtype=np.int64)
+    global_step = episodes = 0
+    grad_credit = 0.0
+    last_target_step = last_target_episode = 0
+    next_eval = config.eval_every
+    losses: list[float] = []
+    evals: list[dict[str, Any]] = []
+    best: dict[str, Any] | None = None
+    steps_to_threshold: int | None = None
+    episodes_to_threshold: int | None = None
+    start = time.time()
+    bar = tqdm(total=budget, unit="ep" if by_episodes else "step", disable=not config.progress,
+               desc=f"{config.algo} {config.env_id}", dynamic_ncols=True)
+
+    def run_eval() -> dict[str, Any]:
+        nonlocal best, steps_to_threshold, episodes_to_threshold
+        result = evaluate(q_fn, eval_env, config.eval_seed)
+        progress = (episodes if by_episodes else global_step) / budget
+        row = {"global_step": global_step, "episodes": episodes, **result,
+               "epsilon": linear_schedule(config.start_e, config.end_e, config.exploration_fraction, progress),
+               "beta": linear_schedule(config.per_beta0, 1.0, 1.0, progress),
+               "loss": float(np.mean(losses[-200:])) if losses else float("nan"), "wall_s": time.time() - start}
+        ev_writer.writerow(row)
+        evals_f.flush()
+        evals.append(row)
+        key = (result["success_rate"], -result.get("path_over_optimal", 0.0))
+        if best is None or key > best["key"]:
+            best = {"key": key, "row": row}
+            _save(run_dir / "model.pt", learner, spec, config, command, row)
+        if steps_to_threshold is None and result["success_rate"] >= config.success_threshold:
+            steps_to_threshold, episodes_to_threshold = global_step, episodes
+        bar.set_postfix(success=f"{result['success_rate']:.2f}", ret=f"{result['mean_return']:.2f}")
+        return row
+
+    while (episodes if by_episodes else global_step) < budget:
+        progress = (episodes if by_episodes else global_step) / budget
+        epsilon = linear_schedule(config.start_e, config.end_e, config.exploration_fraction, progress)
+        beta = linear_schedule(config.per_beta0, 1.0, 1.0, progress)
+        actions = learner.act(obs, epsilon, rng)
+        next_obs, rewards, terminated, truncated, info = envs.step(actions)
+        done = np.asarray(terminated) | np.asarray(truncated)
+        real_next = next_obs.copy()
+        if done.any():
+            real_next[done] = info["final_obs"][done]
+        buffer.add(obs, actions, rewards, real_next, np.asarray(terminated, dtype=np.float32))
+        obs = next_obs
+        global_step += config.num_envs
+        ep_return += rewards
+        ep_length += 1
+        finished_now = 0
+        for i in np.nonzero(done)[0]:
+            ok = bool(info["is_success"][i]) if "is_success" in info else False
+            ep_writer.writerow([global_step, episodes, f"{ep_return[i]:.4f}", int(ep_length[i]), int(ok)])
+            episodes += 1
+            finished_now += 1
+            ep_return[i] = 0.0
+            ep_length[i] = 0
+        if by_episodes:
+            bar.update(finished_now)
+        else:
+            bar.update(config.num_envs)
+
+        if len(buffer) >= config.learning_starts:
+            grad_credit += config.num_envs / config.train_frequency
+            while grad_credit >= 1.0:
+                grad_credit -= 1.0
+                batch = buffer.sample(config.batch_size, beta)
+                loss, td = learner.update(batch)
+                buffer.update_priorities(batch["indices"], td)
+                losses.append(loss)
+        if config.target_update_episodes > 0:
+            if episodes - last_target_episode >= config.target_update_episodes:
+                learner.sync_target()
+                last_target_episode = episodes
+        elif global_step - last_target_step >= config.target_network_frequency:
+            learner.sync_target()
+            last_target_step = global_step
+        if (episodes if by_episodes else global_step) >= next_eval:
+            next_eval += config.eval_every
+            run_eval()
+            if config.stop_at_threshold and steps_to_threshold is not None:
+                break
+    final = run_eval()
+    bar.close()
+    episodes_f.close()
+    evals_f.close()
+    _save(run_dir / "final.pt", learner, spec, config, command, final)
+    np.save(run_dir / "reference_obs.npy", reference_observations(eval_env, config.eval_seed))
+    summary = {
+        "algo": config.algo, "env_id": config.env_id, "seed": config.seed, "command": command,
+        "global_steps": global_step, "episodes": episodes, "gradient_steps": learner.updates,
+        "wall_s": time.time() - start, "steps_to_threshold": steps_to_threshold,
+        "episodes_to_threshold": episodes_to_threshold, "success_threshold": config.success_threshold,
+        "final_eval": final, "best_eval": best["row"] if best else None, "run_dir": str(run_dir),
+    }
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
+    if config.plots:
+        plot_curves(run_dir)
+    return summary
+
+
+def _save(path: Path, learner: Learner, spec: Any, config: Config, command: str, metrics: dict) -> None:
+    import torch
+
+    torch.save({
+        "architecture": learner.q.architecture(), "state_dict": learner.q.state_dict(),
+        "obs_spec": spec.to_dict() if spec is not None else None, "config": asdict(config),
+        "algo": config.algo, "command": command, "seed": config.seed, "metrics": metrics,
+    }, path)
+
+
+def plot_curves(run_dir: Path) -> Path:
+    """Training success and return (rolling over 100 episodes), evaluation success, loss -> curves.png."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ep = np.genfromtxt(run_dir / "episodes.csv", delimiter=",", names=True)
+    ev = np.genfromtxt(run_dir / "evals.csv", delimiter=",", names=True)
+    ep, ev = np.atleast_1d(ep), np.atleast_1d(ev)
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    window = 100
+    if ep.size:
+        kernel = np.ones(min(window, ep.size)) / min(window, ep.size)
+        axes[0].plot(ep["global_step"], np.convolve(ep["success"], kernel, mode="same"), label="training (rolling 100)")
+        axes[1].plot(ep["global_step"], np.convolve(ep["episode_return"], kernel, mode="same"))
+    if ev.size:
+        axes[0].plot(ev["global_step"], ev["success_rate"], "o-", label="evaluation (greedy, held out)")
+        axes[2].plot(ev["global_step"], ev["loss"], "o-")
+    axes[0].set(xlabel="env steps", ylabel="success rate", ylim=(-0.02, 1.02))
+    axes[0].legend(fontsize=8)
+    axes[1].set(xlabel="env steps", ylabel="episode return (rolling 100)")
+    axes[2].set(xlabel="env steps", ylabel="TD loss (eq. 15, mean of last 200)", yscale="log")
+    fig.suptitle(run_dir.name)
+    fig.tight_layout()
+    out = run_dir / "curves.png"
+    fig.savefig(out, dpi=90)
+    plt.close(fig)
+    return out
+
+
+def main(argv: list[str]) -> int:
+    config, preset = parse_config(
+        Config, argv, "python -m ground train",
+        "Train a PDQN (Double DQN + prioritized replay, paper 000 eq. 9-15) or a plain DQN on a grid "
+        "env or any Gymnasium env with a Box observation and Discrete actions. Writes metrics, "
+        "curves and checkpoints to OUT_DIR/RUN_NAME; export with `python -m ground export`.",
+        PRESETS,
+    )
+    command = "python -m ground train " + " ".join(argv)
+    summary = train(config, command)
+    final = summary["final_eval"]
+    print(f"{summary['algo']} on {summary['env_id']} seed {summary['seed']}: {summary['global_steps']} steps, "
+          f"{summary['episodes']} episodes in {summary['wall_s']:.0f} s; final success {final['success_rate']:.3f}"
+          + (f", path/optimal {final['path_over_optimal']:.3f}" if "path_over_optimal" in final else "")
+          + f"; steps to {config.success_threshold:g}: {summary['steps_to_threshold']}; run in {summary['run_dir']}")
+    return 0
