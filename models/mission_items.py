@@ -132,3 +132,18 @@ def check_item(item: MissionItem, scenario: Scenario, robot_id: int) -> tuple[in
         if not 0 < item.param2 <= 100:
             return mavlink.MAV_MISSION_INVALID_PARAM2, f"target charge {item.param2:g} % must be in (0, 100]"
     return mavlink.MAV_MISSION_ACCEPTED, ""
+
+
+def waypoint(x_m: float, y_m: float, hold_s: float = 0.0) -> MissionItem:
+    """A ``NAV_WAYPOINT`` holding ``hold_s`` seconds at (x, y) [m]."""
+    return MissionItem.waypoint(x_m, y_m, hold_s)
+
+
+def gripper(grab: bool) -> MissionItem:
+    """A ``DO_GRIPPER`` grab or release at the current point."""
+    return MissionItem.gripper(grab)
+
+
+def dock_and_charge(charger_index: int, target_soc_pct: float) -> MissionItem:
+    """A ``DOCK_AND_CHARGE`` at the scenario's charger ``charger_index`` up to ``target_soc_pct``."""
+    return MissionItem.dock_and_charge(charger_index, target_soc_pct)
