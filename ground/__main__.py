@@ -22,11 +22,14 @@ from models.errors import EpuckFleetError
 # name -> ("module:function", one-line help). Each function gets the parsed argv rest.
 BENCH_SUITES: dict[str, tuple[str, str]] = {
     "twin": ("ground.bench_twin:run", "real-time factor of the twin: bare physics, in-process, lockstep bridge processes"),
+    "schedule": ("ground.scheduling.bench:run", "MOPFOA vs NSGA-II, MOEA/D, OOA, HBO, heuristics: hypervolume, IGD+, time"),
 }
 
 # name -> ("module:function", one-line help); the function takes argv (list[str]) and returns an exit code.
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "train": ("ground.train_dqn:main", "train a PDQN or DQN planner (presets: pdqn-general, dqn-general, paper2-dqn)"),
+    "schedule": ("ground.scheduling.cli:main", "schedule a scenario's tasks (MOPFOA or a baseline), print/plot the front"),
+    "calibrate-energy": ("ground.scheduling.calibrate:main", "fit the scheduler's energy model by driving a robot in the twin"),
 }
 
 

@@ -22,15 +22,15 @@ def mission_items(inst: Instance, schedule: Schedule) -> dict[int, list[MissionI
         for stop in plan.stops:
             x, y = (float(v) for v in inst.node_xy_m[stop.node])
             if stop.kind == "charge":
-                items.append(dock_and_charge(len(items), x, y, int(stop.charger), round(100.0 * stop.target_soc_frac, 1)))
+                items.append(dock_and_charge(int(stop.charger), round(100.0 * stop.target_soc_frac, 1)))
                 continue
             task = inst.scenario.tasks[stop.task]
             if stop.kind == "task":
-                items.append(waypoint(len(items), x, y, hold_s=float(inst.task_service_s[stop.task])))
+                items.append(waypoint(x, y, hold_s=float(inst.task_service_s[stop.task])))
                 if task.kind == "collect":
-                    items.append(gripper(len(items), x, y, grab=True))
+                    items.append(gripper(grab=True))
             else:  # drop
-                items.append(waypoint(len(items), x, y, hold_s=float(inst.task_release_s[stop.task])))
-                items.append(gripper(len(items), x, y, grab=False))
+                items.append(waypoint(x, y, hold_s=float(inst.task_release_s[stop.task])))
+                items.append(gripper(grab=False))
         out[robot_id] = items
     return out

@@ -1,0 +1,106 @@
+"""``python -m ground bench schedule [--quick] --json PATH``: MOPFOA against the baselines.
+
+Families ``10x2``, ``30x3`` and ``60x5`` (tasks x robots; ``instance.generate_instance``),
+10 seeds each (2 in ``--quick``). Per instance and seed every algorithm gets the same
+initial population (eq. 1-2 from the seed) and the same evaluation budget (enforced by
+the ``Evaluator``; 4040 = 40 x (1 + 2 x 50), or 840 in ``--quick``). Fronts are scored
+against the union of all algorithms' fronts on that instance: normalised hypervolume
+(reference point 1.1 x the union's nadir) and IGD+ (``indicators``); the table shows
+median and IQR over seeds, and wall time.
+
+Figures (a flat dict, written as JSON by the CLI): ``hv_median.<family>.<algorithm>``,
+``hv_iqr...``, ``igdplus_median...``, ``igdplus_iqr...``, ``time_s_median...``,
+``mopfoa_hv_minus_nsga2.<family>``, ``mopfoa_time_s_50x5`` (median of 3 runs of MOPFOA at
+the default budget on a 50-task, 5-robot instance, the instance's distance matrix
+excluded) and ``instance_build_s_50x5`` (that matrix).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ground.scheduling.algorithms import ALGORITHMS, DEFAULT_BUDGET, DEFAULT_POPULATION
+from ground.scheduling.indicators import feasible_front, igd_plus, normalised_hypervolume, reference_front
+from ground.scheduling.instance import generate_instance
+from ground.scheduling.mopfoa import initial_population, mopfoa
+from ground.scheduling.problem import Evaluator
+
+FAMILIES = ((10, 2), (30, 3), (60, 5))
+FULL_SEEDS = 10
+QUICK_SEEDS = 2
+QUICK_BUDGET = DEFAULT_POPULATION * (1 + 2 * 10)  # 840
+
+
+def run_instance(n_tasks: int, n_robots: int, seed: int, budget: int, algorithms=None) -> dict[str, dict[str, float]]:
+    """Every algorithm on one instance: {algorithm: {hv, igdplus, time_s, n_eval, front_size}}."""
+    inst = generate_instance(n_tasks, n_robots, seed)
+    X0 = initial_population(inst.n_var, DEFAULT_POPULATION, seed)
+    fronts, runs = {}, {}
+    for name in algorithms or ALGORITHMS:
+        evaluator = Evaluator(inst, budget=budget)
+        result = ALGORITHMS[name](evaluator, X0, budget, seed)
+        fronts[name] = feasible_front(result.F, result.CV)
+        runs[name] = result
+    ref = reference_front(list(fronts.values()))
+    ideal, nadir = ref.min(axis=0), ref.max(axis=0)
+    return {name: {"hv": normalised_hypervolume(fronts[name], ideal, nadir),
+                   "igdplus": igd_plus(fronts[name], ref, ideal, nadir),
+                   "time_s": runs[name].time_s, "n_eval": float(runs[name].n_eval),
+                   "front_size": float(len(fronts[name]))} for name in fronts}
+
+
+def _iqr(values) -> float:
+    q75, q25 = np.percentile(values, [75, 25])
+    return float(q75 - q25)
+
+
+def time_mopfoa_50x5(budget: int, repeats: int = 3) -> tuple[float, float]:
+    """(median seconds MOPFOA takes on 50 tasks x 5 robots, seconds to build the instance)."""
+    t0 = time.perf_counter()
+    inst = generate_instance(50, 5, seed=0)
+    build_s = time.perf_counter() - t0
+    times = []
+    for seed in range(repeats):
+        X0 = initial_population(inst.n_var, DEFAULT_POPULATION, seed)
+        result = mopfoa(Evaluator(inst, budget=budget), X0, budget, seed)
+        times.append(result.time_s)
+    return float(np.median(times)), build_s
+
+
+def run(quick: bool) -> dict[str, float]:
+    seeds = QUICK_SEEDS if quick else FULL_SEEDS
+    budget = QUICK_BUDGET if quick else DEFAULT_BUDGET
+    figures: dict[str, float] = {"budget": float(budget), "seeds": float(seeds), "population": float(DEFAULT_POPULATION)}
+    print(f"schedule benchmark: {len(FAMILIES)} families x {seeds} seeds, budget {budget} evaluations, "
+          f"population {DEFAULT_POPULATION}")
+    for n_tasks, n_robots in FAMILIES:
+        family = f"{n_tasks}x{n_robots}"
+        t0 = time.perf_counter()
+        per_seed = [run_instance(n_tasks, n_robots, seed, budget) for seed in range(seeds)]
+        print(f"\n{family} ({n_tasks} tasks, {n_robots} robots), {time.perf_counter() - t0:.0f} s")
+        print(f"  {'algorithm':<16} {'HV median':>9} {'IQR':>6}  {'IGD+ median':>11} {'IQR':>6}  "
+              f"{'time s':>7} {'evals':>6} {'front':>5}")
+        for name in ALGORITHMS:
+            hv = [s[name]["hv"] for s in per_seed]
+            ig = [s[name]["igdplus"] for s in per_seed]
+            ts = [s[name]["time_s"] for s in per_seed]
+            figures[f"hv_median.{family}.{name}"] = float(np.median(hv))
+            figures[f"hv_iqr.{family}.{name}"] = _iqr(hv)
+            figures[f"igdplus_median.{family}.{name}"] = float(np.median(ig))
+            figures[f"igdplus_iqr.{family}.{name}"] = _iqr(ig)
+            figures[f"time_s_median.{family}.{name}"] = float(np.median(ts))
+            evals = float(np.median([s[name]["n_eval"] for s in per_seed]))
+            front = float(np.median([s[name]["front_size"] for s in per_seed]))
+            print(f"  {name:<16} {np.median(hv):9.3f} {_iqr(hv):6.3f}  {np.median(ig):11.3f} {_iqr(ig):6.3f}  "
+                  f"{np.median(ts):7.2f} {evals:6.0f} {front:5.0f}")
+        gap = figures[f"hv_median.{family}.mopfoa"] - figures[f"hv_median.{family}.nsga2"]
+        figures[f"mopfoa_hv_minus_nsga2.{family}"] = gap
+        print(f"  MOPFOA - NSGA-II median HV: {gap:+.3f}")
+    mopfoa_s, build_s = time_mopfoa_50x5(DEFAULT_BUDGET)
+    figures["mopfoa_time_s_50x5"] = mopfoa_s
+    figures["instance_build_s_50x5"] = build_s
+    print(f"\nMOPFOA on 50 tasks x 5 robots at the default budget ({DEFAULT_BUDGET} evaluations): "
+          f"{mopfoa_s:.2f} s (goal <= 2 s); building the instance's distance matrix: {build_s:.2f} s")
+    return figures
