@@ -1,4 +1,5 @@
-"""From a schedule to one MAVLink mission per robot (items as ``models.mission_items`` defines).
+"""From a schedule to one MAVLink mission per robot (items as ``models.mission_items`` defines:
+world metres here, converted to local NED on the wire by the fleet link).
 
 A visit is a waypoint holding for its service time; a collect is a waypoint holding for
 the grab, a gripper grab, a waypoint in the drop zone holding for the release and a
@@ -7,6 +8,8 @@ planned target state of charge. Robots are keyed by their MAVLink system id.
 """
 
 from __future__ import annotations
+
+import math
 
 from models.mission_items import MissionItem, dock_and_charge, gripper, waypoint
 
