@@ -43,7 +43,7 @@ def _reference_batches(example: dict[str, np.ndarray], sizes: tuple[int, ...]) -
 def export_module(module: Any, example_inputs: dict[str, np.ndarray], output_names: list[str], onnx_path: str | Path,
                   *, model_name: str, observation_spec: Any = None, action_names: list[str] | None = None,
                   training: dict | None = None, metrics: dict | None = None, notes: list[str] | None = None,
-                  atol: float = 1e-5, opset: int = 18) -> ModelCard:
+                  atol: float = 1e-5, opset: int = 18, exporter: str = "dynamo") -> ModelCard:
     """Export ``module`` to ``onnx_path`` and write its card next to it; returns the card."""
     import onnx
     import onnxruntime as ort
@@ -56,10 +56,18 @@ def export_module(module: Any, example_inputs: dict[str, np.ndarray], output_nam
     example = {k: np.asarray(v, dtype=np.float32) for k, v in example_inputs.items()}
     # A batch of 2 or more as the tracing example keeps the batch dimension symbolic.
     trace_args = tuple(torch.as_tensor(_reference_batches(example, (4,))[0][n]) for n in names)
-    dynamic_axes = {n: {0: "batch"} for n in names + output_names}
     with torch.no_grad():
-        torch.onnx.export(module, trace_args, str(onnx_path), input_names=names, output_names=output_names,
-                          dynamic_axes=dynamic_axes, opset_version=opset, dynamo=False, do_constant_folding=True)
+        if exporter == "dynamo":  # torch.export-based; one self-contained file (no .onnx.data)
+            batch = torch.export.Dim("batch")
+            torch.onnx.export(module, trace_args, str(onnx_path), input_names=names, output_names=output_names,
+                              dynamo=True, external_data=False, dynamic_shapes=tuple({0: batch} for _ in names),
+                              opset_version=opset, verbose=False)
+        elif exporter == "legacy":  # TorchScript-based, deprecated since torch 2.9
+            dynamic_axes = {n: {0: "batch"} for n in names + output_names}
+            torch.onnx.export(module, trace_args, str(onnx_path), input_names=names, output_names=output_names,
+                              dynamic_axes=dynamic_axes, opset_version=opset, dynamo=False, do_constant_folding=True)
+        else:
+            raise ExportError(f"exporter must be 'dynamo' or 'legacy', got {exporter!r}")
     model = onnx.load(str(onnx_path))
     try:
         onnx.checker.check_model(model, full_check=True)
@@ -94,7 +102,7 @@ def export_module(module: Any, example_inputs: dict[str, np.ndarray], output_nam
         observation_spec=spec_summary(observation_spec) if observation_spec is not None else None,
         action_names=action_names, training=training or {}, metrics=metrics or {}, reference=reference,
         exported={"torch": torch.__version__, "onnx": onnx.__version__, "onnxruntime": ort.__version__,
-                  "opset": opset, "utc": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+                  "opset": opset, "exporter": exporter, "utc": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
                   "checker": "onnx.checker.check_model(full_check=True)"},
         notes=notes or [],
     )

@@ -415,7 +415,8 @@ def train(config: Config, command: str | None = None) -> dict[str, Any]:
         done = np.asarray(terminated) | np.asarray(truncated)
         real_next = next_obs.copy()
         if done.any():
-            real_next[done] = info["final_obs"][done]
+            final = info["final_obs"][done]  # gymnasium's SyncVectorEnv gives an object array
+            real_next[done] = np.stack(list(final)) if final.dtype == object else final
         buffer.add(obs, actions, rewards, real_next, np.asarray(terminated, dtype=np.float32))
         obs = next_obs
         global_step += config.num_envs
