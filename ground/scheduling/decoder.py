@@ -173,15 +173,35 @@ def evaluate(inst: Instance, X: np.ndarray, policy: RechargePolicy | None = None
 
 def simulate_fleet(inst: Instance, routes: np.ndarray, policy: RechargePolicy,
                    only: np.ndarray | None = None, record: bool = False) -> dict[int, RobotPlan]:
-    """Scalar simulation of one member's routes [R, L] (``only`` selects robots)."""
-    bookings: dict[int, list[tuple[float, float]]] = {c: [] for c in range(inst.n_chargers)}
-    plans = {}
-    for r in range(inst.n_robots):
-        if only is not None and not only[r]:
-            continue
-        jobs = [int(k) for k in routes[r] if k >= 0]
-        plans[r] = simulate_robot(inst, policy, r, jobs, bookings, record=record)
-    return plans
+    """Scalar simulation of one member's routes [R, L] (``only`` selects robots).
+
+    Charger bookings are made robot after robot; the order is the charger priority. It
+    starts by urgency (lowest reach margin at time 0 first). If a robot still ends below
+    the reserve (it had to queue behind others' bookings right from the start), it is
+    moved to the front and the fleet simulated again, up to R times; the order with the
+    least total violation is kept (an interpretation: the paper says nothing of queues).
+    """
+    selected = [r for r in range(inst.n_robots) if only is None or only[r]]
+    jobs = {r: [int(k) for k in routes[r] if k >= 0] for r in selected}
+    bound = charger_bound_j(inst)
+    margin = inst.robot_energy_j - bound[inst.robot_node] - policy.reserve_frac * inst.robot_capacity_j
+    order = sorted(selected, key=lambda r: (margin[r], r))
+    best: dict[int, RobotPlan] | None = None
+    best_violation = np.inf
+    for _ in range(max(len(order), 1)):
+        bookings: dict[int, list[tuple[float, float]]] = {c: [] for c in range(inst.n_chargers)}
+        plans = {r: simulate_robot(inst, policy, r, jobs[r], bookings, record=record) for r in order}
+        violation = sum(p.reserve_violation_j for p in plans.values())
+        if violation < best_violation:
+            best, best_violation = plans, violation
+        if violation == 0:
+            break
+        late = [r for r in order if plans[r].reserve_violation_j > 0]
+        promoted = [late[0]] + [r for r in order if r != late[0]]
+        if promoted == order:
+            break
+        order = promoted
+    return best or {}
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,12 @@ patterns to reduce battery stress. It gives no algorithm. Ours, per robot, job b
    charger could still take it with the battery above the reserve on arrival *and after
    queueing* for the charger's next free slot; otherwise it charges now. By induction the
    current state always has such an option (it was checked one job earlier, against the
-   same bookings; see "occupancy"), so the reserve is never crossed. The stop goes to the
+   same bookings; see "occupancy"), so the reserve is never crossed after the start. The
+   one exception is the base case: a robot that must charge at once at time 0 while every
+   charger is booked by robots ahead of it queues and may cross the reserve (waiting draws
+   ``idle_w`` too, nothing can avoid it); ``decoder.simulate_fleet`` then retries with that
+   robot first, and what is left is reported as ``reserve_violation_j``, a constraint, so
+   the optimisers steer away (e.g. by giving that robot less work). The stop goes to the
    charger that costs least: the one after which the robot is soonest back at its next
    job's start (queueing and charge time included).
 3. **Opportunistic top-up.** A needing robot whose detour via a charger to its next job is
@@ -27,10 +32,10 @@ patterns to reduce battery stress. It gives no algorithm. Ours, per robot, job b
    charging through that slack, up to ``max_soc_frac`` (our reading of "prioritize charge
    during off-peak hours" when time allows). Without a tariff there is no off-peak fill.
 5. **Occupancy.** A charger serves one robot at a time. Robots are simulated one after
-   another in scenario order; each charge is booked on its charger's timeline, and a later
+   another (most urgent at time 0 first, see ``decoder.simulate_fleet``); each charge is booked on its charger's timeline, and a later
    robot fits its charge into a free gap at or after its arrival, queueing (waiting, and
    drawing ``idle_w``) when there is none. Earlier robots' bookings never move, which is
-   what makes the check in 2 exact. (Priority by scenario order is our choice.)
+   what makes the check in 2 exact. (This priority rule is our choice.)
 
 Energy while docked: the battery gains ``charge_efficiency * power_w - idle_w``, as in the
 twin (it adds the pad's power while the robot keeps drawing).
