@@ -138,11 +138,13 @@ def random_search(evaluator: Evaluator, X0: np.ndarray, budget: int, seed: int,
 
 
 def _pymoo_result(name: str, problem: SchedulingProblem, res, start: float) -> RunResult:
+    """The final non-dominated set, with duplicates in objective space (keys that decode to
+    the same schedule) removed, as every archive here does."""
     pop = res.pop if res.opt is None else res.opt
     X = pop.get("X")
-    F = pop.get("F")
-    CV = np.maximum(pop.get("G"), 0.0).sum(axis=1)
-    return RunResult(name, X, F, CV, problem.evaluator.n_eval, time.perf_counter() - start)
+    archive = ParetoArchive(X.shape[1], problem.n_obj, capacity=max(len(X), 1))
+    archive.add(X, pop.get("F"), np.maximum(pop.get("G"), 0.0).sum(axis=1))
+    return RunResult(name, archive.X, archive.F, archive.CV, problem.evaluator.n_eval, time.perf_counter() - start)
 
 
 def nsga2(evaluator: Evaluator, X0: np.ndarray, budget: int, seed: int) -> RunResult:
