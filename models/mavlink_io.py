@@ -14,6 +14,7 @@ Port 0 in ``udpin`` asks the OS for a free port (tests always do).
 from __future__ import annotations
 
 import socket
+import struct
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -25,6 +26,53 @@ if TYPE_CHECKING:
     from models.signing import SigningKey
 
 Message = mavlink.MAVLink_message
+
+
+def _with_extensions(base: type, extra: list[tuple[str, str, str]]) -> type:
+    """A message class with the current spec's extension fields appended.
+
+    Extension fields are outside CRC_EXTRA and come after every base field on the wire,
+    so the bytes stay readable by older definitions (they ignore the tail) and ours read
+    older senders' messages with the extensions as zero.
+    """
+    names = [name for name, _, _ in extra]
+    fmt = bytes(base.native_format).decode() + "".join(code for _, code, _ in extra)
+    n_base = len(base.fieldnames)
+
+    def __init__(self, *args, **kwargs):  # noqa: N807 - pymavlink builds messages positionally
+        values = dict(zip(names, args[n_base:]))
+        values.update({name: kwargs.pop(name) for name in names if name in kwargs})
+        base.__init__(self, *args[:n_base], **kwargs)
+        self._fieldnames = cls.fieldnames
+        for name in names:
+            setattr(self, name, values.get(name, 0))
+
+    def pack(self, mav, force_mavlink1: bool = False) -> bytes:
+        payload = cls.unpacker.pack(*(getattr(self, name) for name in cls.ordered_fieldnames))
+        return self._pack(mav, self.crc_extra, payload, force_mavlink1=force_mavlink1)
+
+    cls = type(base.__name__, (base,), {
+        "fieldnames": base.fieldnames + names,
+        "ordered_fieldnames": base.ordered_fieldnames + names,
+        "fieldtypes": base.fieldtypes + [kind for _, _, kind in extra],
+        "native_format": bytearray(fmt.encode()),
+        "orders": base.orders + list(range(n_base, n_base + len(extra))),
+        "lengths": base.lengths + [1] * len(extra),
+        "array_lengths": base.array_lengths + [0] * len(extra),
+        "unpacker": struct.Struct(fmt),
+        "__init__": __init__,
+        "pack": pack,
+    })
+    mavlink.mavlink_map[base.id] = cls
+    return cls
+
+
+# pymavlink 2.4.50's common.xml predates the mission opaque ids of the current MAVLink
+# spec; register those extension fields so missions carry an id that changes with each
+# new mission (MISSION_CURRENT.mission_id, MISSION_COUNT.opaque_id, MISSION_ACK.opaque_id).
+MissionCurrent = _with_extensions(mavlink.MAVLink_mission_current_message, [("mission_id", "I", "uint32_t")])
+MissionCount = _with_extensions(mavlink.MAVLink_mission_count_message, [("opaque_id", "I", "uint32_t")])
+MissionAck = _with_extensions(mavlink.MAVLink_mission_ack_message, [("opaque_id", "I", "uint32_t")])
 SOCKET_BUFFER_BYTES = 4 * 1024 * 1024
 MAX_DATAGRAM_BYTES = 65_507
 

@@ -1,0 +1,444 @@
+"""The ground station's side of the fleet link (GCS, system 255, UDP 14550 by default).
+
+A background thread receives, tracks every robot that sends heartbeats (last seen, mode,
+armed, battery, pose, mission id and progress, status texts), sends the ground's own
+heartbeat at 1 Hz to every robot it knows, marks a robot lost after ``lost_after_s``
+without a heartbeat (and found when it returns), and relays each robot's
+``LOCAL_POSITION_NED`` to the other robots unchanged (MAVLink routing: the relayed
+packet keeps its source system id and its signature), at most ``relay_hz`` per robot.
+
+Clients (called from any thread) upload and download missions and send commands with
+the protocol's timeouts and retries, and raise typed errors: ``MissionRejected(item,
+reason)``, ``CommandFailed(result)``, ``LinkTimeout``.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import select
+import threading
+import time
+from dataclasses import dataclass, field
+
+from models.errors import EpuckFleetError
+from models.fleet import AGENT_COMPONENT_ID, DEFAULT_GCS_PORT, GCS_COMPONENT_ID, GCS_SYSTEM_ID, AgentMode
+from models.frames import ned_to_world
+from models.mavlink_io import MavCodec, MissionCount, UdpEndpoint, UdpUrl, mavlink
+from models.mission_items import MissionItem
+from models.signing import SigningKey
+
+MISSION_TIMEOUT_S = 1.5
+ITEM_TIMEOUT_S = 0.25
+MAX_RETRIES = 5
+COMMAND_TIMEOUT_S = 0.5
+DOWNLOAD_ITEM_RETRIES = 10  # more than the spec's 5: a lossy fleet link should not lose a download
+MISSION_PROTOCOL = {"MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK", "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM"}
+MISSION_RESULT_NAMES = {v: k for k, v in vars(mavlink).items() if k.startswith("MAV_MISSION_") and isinstance(v, int)
+                        and k not in ("MAV_MISSION_TYPE_MISSION", "MAV_MISSION_TYPE_FENCE", "MAV_MISSION_TYPE_RALLY",
+                                      "MAV_MISSION_TYPE_ALL", "MAV_MISSION_TYPE_ENUM_END", "MAV_MISSION_RESULT_ENUM_END")}
+COMMAND_RESULT_NAMES = {v: k for k, v in vars(mavlink).items() if k.startswith("MAV_RESULT_") and isinstance(v, int)}
+
+
+class FleetLinkError(EpuckFleetError):
+    """Root of the fleet link's errors."""
+
+
+class LinkTimeout(FleetLinkError):
+    def __init__(self, robot_id: int, what: str) -> None:
+        self.robot_id = robot_id
+        super().__init__(f"robot {robot_id}: no answer to {what}")
+
+
+class MissionRejected(FleetLinkError):
+    def __init__(self, robot_id: int, item: int | None, result: int, reason: str) -> None:
+        self.robot_id, self.item, self.result, self.reason = robot_id, item, result, reason
+        name = MISSION_RESULT_NAMES.get(result, str(result))
+        where = f"item {item}" if item is not None else "mission"
+        super().__init__(f"robot {robot_id}: {where} rejected with {name}{': ' + reason if reason else ''}")
+
+
+class CommandFailed(FleetLinkError):
+    def __init__(self, robot_id: int, command: int, result: int) -> None:
+        self.robot_id, self.command, self.result = robot_id, command, result
+        super().__init__(f"robot {robot_id}: command {command} answered {COMMAND_RESULT_NAMES.get(result, result)}")
+
+
+@dataclass
+class RobotStatus:
+    """What the ground knows of one robot (updated by the receive thread)."""
+
+    system_id: int
+    address: tuple[str, int]
+    last_seen_s: float
+    mode: AgentMode = AgentMode.BOOT
+    armed: bool = False
+    lost: bool = False
+    battery_frac: float = math.nan
+    voltage_v: float = math.nan
+    charge_state: int = 0
+    x_m: float = math.nan
+    y_m: float = math.nan
+    vx_mps: float = 0.0
+    vy_mps: float = 0.0
+    yaw_rad: float = math.nan
+    time_boot_ms: int = 0
+    mission_id: int = 0
+    mission_seq: int = 0
+    mission_total: int = 0
+    mission_state: int = 0
+    items_reached: set = field(default_factory=set)
+    statustexts: list = field(default_factory=list)  # (wall s, severity, text)
+    heartbeats: int = 0
+    messages: int = 0
+    last_relay_s: float = -math.inf
+    inbox: "queue.Queue" = field(default_factory=queue.Queue, repr=False)
+
+
+@dataclass
+class LinkStats:
+    received: int = 0
+    sent: int = 0
+    relayed: int = 0
+    lost_events: int = 0
+    found_events: int = 0
+
+
+class FleetLink:
+    """The GCS. Use as a context manager; ``close()`` is safe to call twice."""
+
+    def __init__(self, key: SigningKey | None, host: str = "0.0.0.0", port: int = DEFAULT_GCS_PORT,
+                 lost_after_s: float = 3.0, relay_hz: float = 4.0, on_event=None) -> None:
+        self.endpoint = UdpEndpoint(UdpUrl("in", host, port))
+        self.codec = MavCodec(GCS_SYSTEM_ID, GCS_COMPONENT_ID, key, link_id=0)
+        self.lost_after_s = lost_after_s
+        self.relay_period_s = 1.0 / relay_hz if relay_hz > 0 else math.inf
+        self.robots: dict[int, RobotStatus] = {}
+        self.stats = LinkStats()
+        self.on_event = on_event or (lambda robot_id, text: None)
+        self._lock = threading.RLock()
+        self._send_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._heartbeats_enabled = threading.Event()
+        self._heartbeats_enabled.set()
+        self._thread = threading.Thread(target=self._loop, name="fleet-link", daemon=True)
+        self._closed = False
+        self._thread.start()
+
+    @property
+    def port(self) -> int:
+        return self.endpoint.local_port
+
+    # -- sending -------------------------------------------------------------------------
+
+    def _send_to(self, robot_id: int, message) -> None:
+        with self._lock:
+            status = self.robots.get(robot_id)
+            if status is None:
+                raise LinkTimeout(robot_id, "anything: never heard from it")
+            address = status.address
+        with self._send_lock:
+            data = self.codec.pack(message)
+        self.endpoint.send(data, address)
+        self.stats.sent += 1
+
+    def pause_heartbeats(self, paused: bool) -> None:
+        """Stop or resume the ground's heartbeat (to exercise the agents' failsafe)."""
+        if paused:
+            self._heartbeats_enabled.clear()
+        else:
+            self._heartbeats_enabled.set()
+
+    # -- receiving -------------------------------------------------------------------------
+
+    def _loop(self) -> None:
+        next_heartbeat = 0.0
+        while not self._stop.is_set():
+            readable, _, _ = select.select([self.endpoint], [], [], 0.05)
+            now = time.monotonic()
+            if readable:
+                for data, address in self.endpoint.recv_all():
+                    for message in self.codec.parse(data):
+                        self.stats.received += 1
+                        self._handle(message, address, now)
+            if now >= next_heartbeat:
+                next_heartbeat = now + 1.0
+                if self._heartbeats_enabled.is_set():
+                    heartbeat = mavlink.MAVLink_heartbeat_message(
+                        mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE, 3)
+                    with self._send_lock:
+                        data = self.codec.pack(heartbeat)
+                    for status in list(self.robots.values()):
+                        self.endpoint.send(data, status.address)
+                        self.stats.sent += 1
+            self._check_lost(now)
+
+    def _check_lost(self, now: float) -> None:
+        for status in list(self.robots.values()):
+            if not status.lost and now - status.last_seen_s > self.lost_after_s:
+                status.lost = True
+                self.stats.lost_events += 1
+                self.on_event(status.system_id, f"lost: no heartbeat for {self.lost_after_s:g} s")
+
+    def _handle(self, message, address, now: float) -> None:
+        source = message.get_srcSystem()
+        if source == GCS_SYSTEM_ID or not 1 <= source <= 250:
+            return
+        kind = message.get_type()
+        with self._lock:
+            status = self.robots.get(source)
+            if status is None:
+                if kind != "HEARTBEAT":
+                    return  # robots are discovered from their heartbeats
+                status = self.robots[source] = RobotStatus(source, address, now)
+                self.on_event(source, f"discovered at {address[0]}:{address[1]}")
+            status.messages += 1
+            status.address = address
+        if kind == "HEARTBEAT":
+            status.last_seen_s = now
+            status.heartbeats += 1
+            if status.lost:
+                status.lost = False
+                self.stats.found_events += 1
+                self.on_event(source, "found again")
+            try:
+                status.mode = AgentMode(message.custom_mode)
+            except ValueError:
+                pass
+            status.armed = bool(message.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        elif kind == "LOCAL_POSITION_NED":
+            x, y, _ = ned_to_world(message.x, message.y, message.z)
+            status.x_m, status.y_m = x, y
+            status.vx_mps, status.vy_mps = message.vy, message.vx
+            status.time_boot_ms = message.time_boot_ms
+            if now - status.last_relay_s >= self.relay_period_s:
+                status.last_relay_s = now
+                raw = bytes(message.get_msgbuf())
+                for other in list(self.robots.values()):
+                    if other.system_id != source and not other.lost:
+                        self.endpoint.send(raw, other.address)
+                        self.stats.relayed += 1
+        elif kind == "ATTITUDE":
+            status.yaw_rad = math.pi / 2 - message.yaw
+        elif kind == "BATTERY_STATUS":
+            status.battery_frac = message.battery_remaining / 100.0 if message.battery_remaining >= 0 else math.nan
+            status.voltage_v = message.voltages[0] / 1000.0 if message.voltages[0] != 65535 else math.nan
+            status.charge_state = message.charge_state
+        elif kind == "MISSION_CURRENT":
+            status.mission_seq, status.mission_total = message.seq, message.total
+            status.mission_state, status.mission_id = message.mission_state, getattr(message, "mission_id", 0)
+        elif kind == "MISSION_ITEM_REACHED":
+            status.items_reached.add(message.seq)
+        elif kind == "STATUSTEXT":
+            text = message.text if isinstance(message.text, str) else message.text.decode("utf-8", "replace")
+            status.statustexts.append((now, message.severity, text.rstrip("\0")))
+            del status.statustexts[:-200]
+            self.on_event(source, text.rstrip("\0"))
+        if kind in MISSION_PROTOCOL or kind == "COMMAND_ACK":
+            if getattr(message, "target_system", GCS_SYSTEM_ID) in (0, GCS_SYSTEM_ID):
+                status.inbox.put(message)
+
+    # -- queries -------------------------------------------------------------------------
+
+    def wait_for_robots(self, robot_ids, timeout_s: float = 10.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        wanted = set(robot_ids)
+        while time.monotonic() < deadline:
+            with self._lock:
+                if wanted <= {rid for rid, s in self.robots.items() if not s.lost}:
+                    return
+            time.sleep(0.02)
+        missing = sorted(wanted - set(self.robots))
+        raise LinkTimeout(missing[0] if missing else -1, f"discovery within {timeout_s:g} s (missing {missing})")
+
+    def status(self, robot_id: int) -> RobotStatus:
+        with self._lock:
+            if robot_id not in self.robots:
+                raise LinkTimeout(robot_id, "anything: never heard from it")
+            return self.robots[robot_id]
+
+    def _drain_inbox(self, robot_id: int) -> None:
+        inbox = self.status(robot_id).inbox
+        while True:
+            try:
+                inbox.get_nowait()
+            except queue.Empty:
+                return
+
+    def _receive(self, robot_id: int, kinds: set[str], timeout_s: float):
+        inbox = self.status(robot_id).inbox
+        deadline = time.monotonic() + timeout_s
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return None
+            try:
+                message = inbox.get(timeout=remaining)
+            except queue.Empty:
+                return None
+            if message.get_type() in kinds:
+                return message
+
+    def _last_error_text(self, robot_id: int, since_s: float) -> str:
+        for t, severity, text in reversed(self.status(robot_id).statustexts):
+            if t >= since_s and severity <= mavlink.MAV_SEVERITY_ERROR:
+                return text
+        return ""
+
+    # -- missions ------------------------------------------------------------------------
+
+    def upload_mission(self, robot_id: int, items: list[MissionItem], attempts: int = 3) -> int:
+        """Upload a mission; return the robot's new mission id. Raises on rejection or loss.
+
+        A transfer the vehicle cancels (an item lost more often than its retries allow,
+        likely on a very lossy link) is started again, up to ``attempts`` times in all.
+        """
+        for attempt in range(attempts):
+            try:
+                return self._upload_once(robot_id, items)
+            except MissionRejected as error:
+                if error.result != mavlink.MAV_MISSION_OPERATION_CANCELLED or attempt == attempts - 1:
+                    raise
+        raise AssertionError("unreachable")
+
+    def _upload_once(self, robot_id: int, items: list[MissionItem]) -> int:
+        self._drain_inbox(robot_id)
+        started = time.monotonic()
+        count = MissionCount(robot_id, AGENT_COMPONENT_ID, len(items), mavlink.MAV_MISSION_TYPE_MISSION, 0)
+        retries = 0
+        self._send_to(robot_id, count)
+        timeout = MISSION_TIMEOUT_S
+        sent_any_item = False
+        last_seq = -1
+        while True:
+            message = self._receive(robot_id, {"MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"}, timeout)
+            if message is None:
+                if retries >= MAX_RETRIES:
+                    raise LinkTimeout(robot_id, f"mission upload ({len(items)} items)")
+                retries += 1
+                if sent_any_item and 0 <= last_seq < len(items):
+                    self._send_to(robot_id, items[last_seq].to_wire(robot_id, AGENT_COMPONENT_ID, last_seq))
+                else:
+                    self._send_to(robot_id, count)
+                continue
+            if message.get_type() == "MISSION_ACK":
+                if message.type == mavlink.MAV_MISSION_ACCEPTED:
+                    if len(items) and last_seq < len(items) - 1:
+                        continue  # a stale ACK from an earlier transfer
+                    return getattr(message, "opaque_id", 0) or self._mission_id_after(robot_id)
+                time.sleep(0.05)  # the STATUSTEXT with the reason travels just before the ACK
+                reason = self._last_error_text(robot_id, started)
+                item = None
+                if "item " in reason:
+                    try:
+                        item = int(reason.split("item ")[1].split()[0])
+                    except (IndexError, ValueError):
+                        item = None
+                raise MissionRejected(robot_id, item, message.type, reason)
+            seq = message.seq
+            if not 0 <= seq < len(items):
+                continue
+            retries = 0
+            timeout = ITEM_TIMEOUT_S * 4
+            sent_any_item = True
+            last_seq = seq
+            self._send_to(robot_id, items[seq].to_wire(robot_id, AGENT_COMPONENT_ID, seq))
+
+    def _mission_id_after(self, robot_id: int) -> int:
+        return self.status(robot_id).mission_id
+
+    def download_mission(self, robot_id: int) -> list[MissionItem]:
+        """Download the robot's current mission."""
+        self._drain_inbox(robot_id)
+        request = mavlink.MAVLink_mission_request_list_message(robot_id, AGENT_COMPONENT_ID, mavlink.MAV_MISSION_TYPE_MISSION)
+        count_message = None
+        for _ in range(MAX_RETRIES + 1):
+            self._send_to(robot_id, request)
+            count_message = self._receive(robot_id, {"MISSION_COUNT"}, MISSION_TIMEOUT_S)
+            if count_message is not None:
+                break
+        if count_message is None:
+            raise LinkTimeout(robot_id, "mission download (MISSION_REQUEST_LIST)")
+        items: list[MissionItem] = []
+        while len(items) < count_message.count:
+            seq = len(items)
+            ask = mavlink.MAVLink_mission_request_int_message(robot_id, AGENT_COMPONENT_ID, seq, mavlink.MAV_MISSION_TYPE_MISSION)
+            for _ in range(DOWNLOAD_ITEM_RETRIES + 1):
+                self._send_to(robot_id, ask)
+                deadline = time.monotonic() + ITEM_TIMEOUT_S
+                got = None
+                while got is None and time.monotonic() < deadline:
+                    message = self._receive(robot_id, {"MISSION_ITEM_INT"}, deadline - time.monotonic())
+                    if message is not None and message.seq == seq:
+                        got = message
+                if got is not None:
+                    items.append(MissionItem.from_wire(got))
+                    break
+            else:
+                raise LinkTimeout(robot_id, f"mission download item {seq}")
+        self._send_to(robot_id, mavlink.MAVLink_mission_ack_message(robot_id, AGENT_COMPONENT_ID, mavlink.MAV_MISSION_ACCEPTED,
+                                                                    mavlink.MAV_MISSION_TYPE_MISSION))
+        return items
+
+    def clear_mission(self, robot_id: int) -> None:
+        self._drain_inbox(robot_id)
+        for _ in range(MAX_RETRIES + 1):
+            self._send_to(robot_id, mavlink.MAVLink_mission_clear_all_message(robot_id, AGENT_COMPONENT_ID,
+                                                                              mavlink.MAV_MISSION_TYPE_MISSION))
+            ack = self._receive(robot_id, {"MISSION_ACK"}, MISSION_TIMEOUT_S)
+            if ack is not None:
+                if ack.type != mavlink.MAV_MISSION_ACCEPTED:
+                    raise MissionRejected(robot_id, None, ack.type, "clear refused")
+                return
+        raise LinkTimeout(robot_id, "MISSION_CLEAR_ALL")
+
+    # -- commands ---------------------------------------------------------------------------
+
+    def command(self, robot_id: int, command: int, *params: float, retries: int = MAX_RETRIES,
+                accept: tuple[int, ...] = (mavlink.MAV_RESULT_ACCEPTED,)) -> int:
+        """Send a ``COMMAND_LONG`` until acknowledged; raise ``CommandFailed`` unless accepted."""
+        values = (list(params) + [0.0] * 7)[:7]
+        self._drain_inbox(robot_id)
+        for confirmation in range(retries + 1):
+            self._send_to(robot_id, mavlink.MAVLink_command_long_message(
+                robot_id, AGENT_COMPONENT_ID, command, confirmation, *values))
+            deadline = time.monotonic() + COMMAND_TIMEOUT_S
+            while time.monotonic() < deadline:
+                ack = self._receive(robot_id, {"COMMAND_ACK"}, deadline - time.monotonic())
+                if ack is not None and ack.command == command:
+                    if ack.result == mavlink.MAV_RESULT_IN_PROGRESS:
+                        deadline = time.monotonic() + COMMAND_TIMEOUT_S
+                        continue
+                    if ack.result not in accept:
+                        raise CommandFailed(robot_id, command, ack.result)
+                    return ack.result
+        raise LinkTimeout(robot_id, f"command {command}")
+
+    def arm(self, robot_id: int, arm: bool = True) -> None:
+        self.command(robot_id, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if arm else 0.0)
+
+    def start_mission(self, robot_id: int) -> None:
+        self.command(robot_id, mavlink.MAV_CMD_MISSION_START, 0, 0)
+
+    def return_to_charger(self, robot_id: int) -> None:
+        self.command(robot_id, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+
+    def set_message_interval(self, robot_id: int, message_id: int, hz: float) -> None:
+        interval = -1.0 if hz <= 0 else 1e6 / hz
+        self.command(robot_id, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, interval)
+
+    # -- lifecycle ------------------------------------------------------------------------------
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self._stop.set()
+            self._thread.join(timeout=5)
+            self.codec.close()
+            self.endpoint.close()
+
+    def __enter__(self) -> "FleetLink":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
