@@ -10,7 +10,7 @@ median and IQR over seeds, and wall time.
 
 Figures (a flat dict, written as JSON by the CLI): ``hv_median.<family>.<algorithm>``,
 ``hv_iqr...``, ``igdplus_median...``, ``igdplus_iqr...``, ``time_s_median...``,
-``mopfoa_hv_minus_nsga2.<family>``, ``mopfoa_time_s_50x5`` (median of 3 runs of MOPFOA at
+``mopfoa_hv_minus_nsga2.<family>`` (and ``mopfoa_elitist_...``), ``mopfoa_time_s_50x5`` (median of 3 runs of MOPFOA at
 the default budget on a 50-task, 5-robot instance, the instance's distance matrix
 excluded) and ``instance_build_s_50x5`` (that matrix).
 """
@@ -52,8 +52,9 @@ def run_instance(n_tasks: int, n_robots: int, seed: int, budget: int, algorithms
 
 
 def _iqr(values) -> float:
-    q75, q25 = np.percentile(values, [75, 25])
-    return float(q75 - q25)
+    """Interquartile range; inf when the upper quartile is inf (no feasible front)."""
+    q75, q25 = np.percentile(np.asarray(values, dtype=float), [75, 25], method="nearest")
+    return 0.0 if q75 == q25 else float(q75 - q25)
 
 
 def time_mopfoa_50x5(budget: int, repeats: int = 3) -> tuple[float, float]:
@@ -95,9 +96,10 @@ def run(quick: bool) -> dict[str, float]:
             front = float(np.median([s[name]["front_size"] for s in per_seed]))
             print(f"  {name:<16} {np.median(hv):9.3f} {_iqr(hv):6.3f}  {np.median(ig):11.3f} {_iqr(ig):6.3f}  "
                   f"{np.median(ts):7.2f} {evals:6.0f} {front:5.0f}")
-        gap = figures[f"hv_median.{family}.mopfoa"] - figures[f"hv_median.{family}.nsga2"]
-        figures[f"mopfoa_hv_minus_nsga2.{family}"] = gap
-        print(f"  MOPFOA - NSGA-II median HV: {gap:+.3f}")
+        for name in ("mopfoa", "mopfoa-elitist"):
+            gap = figures[f"hv_median.{family}.{name}"] - figures[f"hv_median.{family}.nsga2"]
+            figures[f"{name.replace('-', '_')}_hv_minus_nsga2.{family}"] = gap
+            print(f"  {name} - nsga2 median HV: {gap:+.3f}")
     mopfoa_s, build_s = time_mopfoa_50x5(DEFAULT_BUDGET)
     figures["mopfoa_time_s_50x5"] = mopfoa_s
     figures["instance_build_s_50x5"] = build_s
