@@ -19,7 +19,11 @@
 - **Random search**: the initial population, then uniform samples up to the budget.
 - **NSGA-II** and **MOEA/D** from pymoo with their default operators (SBX + polynomial
   mutation; MOEA/D with Tchebycheff decomposition and the Riesz s-energy reference
-  directions, as many as the population).
+  directions, as many as the population). pymoo's own ``("n_eval", budget)`` termination
+  keeps the budget (with the budget a multiple of the population it lands on it exactly;
+  the count is reported). pymoo's MOEA/D takes no constraints, so it optimises the
+  objectives plus a static penalty (1000 x total violation); its final population is then
+  read out with the true objectives and constraints.
 
 Multi-objective adaptations, the same as MOPFOA's: "F_k < F_i" is constrained Pareto
 dominance, X_best is a random member of the Pareto archive, greedy acceptance keeps the
@@ -39,6 +43,7 @@ import time
 import numpy as np
 
 from ground.scheduling.archive import ParetoArchive, dominates, rank_and_crowding
+from ground.scheduling.errors import SchedulingError
 from ground.scheduling.mopfoa import RunResult, _Accepting
 from ground.scheduling.problem import Evaluator, SchedulingProblem
 
@@ -76,10 +81,12 @@ def ooa(evaluator: Evaluator, X0: np.ndarray, budget: int, seed: int, archive_ca
 
 def hbo(evaluator: Evaluator, X0: np.ndarray, budget: int, seed: int, archive_capacity: int = 100,
         degree: int = 3) -> RunResult:
+    M, n = X0.shape
+    if M < 2:
+        raise SchedulingError(f"HBO needs a population of at least 2, got {M}")
     start = time.perf_counter()
     rng = np.random.default_rng(seed)
     state = _Accepting(evaluator, X0, archive_capacity)
-    M, n = X0.shape
     T = max(1, int(np.ceil((budget - M) / max(M - 1, 1))))  # iterations the budget allows
     cycles = max(T / 25.0, 1.0)
     # heap positions 0..M-1 (0 the root); parent of position i is (i - 1) // degree
@@ -152,7 +159,7 @@ def nsga2(evaluator: Evaluator, X0: np.ndarray, budget: int, seed: int) -> RunRe
     from pymoo.optimize import minimize
 
     start = time.perf_counter()
-    problem = SchedulingProblem(evaluator.instance, evaluator.policy, budget)
+    problem = SchedulingProblem(evaluator.instance, evaluator.policy)  # pymoo's termination keeps the budget
     algorithm = NSGA2(pop_size=len(X0), sampling=np.asarray(X0, dtype=float))
     res = minimize(problem, algorithm, ("n_eval", budget), seed=seed, verbose=False)
     return _pymoo_result("nsga2", problem, res, start)
@@ -193,7 +200,7 @@ def moead(evaluator: Evaluator, X0: np.ndarray, budget: int, seed: int) -> RunRe
     from ground.scheduling.decoder import evaluate
 
     start = time.perf_counter()
-    problem = _PenalisedProblem(evaluator.instance, evaluator.policy, budget)
+    problem = _PenalisedProblem(evaluator.instance, evaluator.policy, None)  # pymoo's termination keeps the budget
     ref_dirs = reference_directions(problem.n_obj, len(X0))
     algorithm = MOEAD(ref_dirs, n_neighbors=min(15, len(X0)), sampling=np.asarray(X0, dtype=float))
     res = minimize(problem, algorithm, ("n_eval", budget), seed=seed, verbose=False)

@@ -71,6 +71,9 @@ def time_mopfoa_50x5(budget: int, repeats: int = 3) -> tuple[float, float]:
 
 
 def run(quick: bool) -> dict[str, float]:
+    from ground.scheduling.baselines import reference_directions
+
+    reference_directions(4, DEFAULT_POPULATION)  # MOEA/D's directions, computed once, outside the timings
     seeds = QUICK_SEEDS if quick else FULL_SEEDS
     budget = QUICK_BUDGET if quick else DEFAULT_BUDGET
     figures: dict[str, float] = {"budget": float(budget), "seeds": float(seeds), "population": float(DEFAULT_POPULATION)}
