@@ -1,10 +1,13 @@
 """``python -m agent``: the on-robot program, one process per robot.
 
-This build has the agent's bridge end only: ``--probe`` connects to the robot's twin
-(or real-robot driver) port, answers every tick with zero wheel speeds so lockstep
-advances, and prints what the robot senses. The mission executor (fleet link, planner,
-avoidance, battery manager, MCAP log) is not built yet; without ``--probe`` the command
-says so and exits non-zero rather than pretending to fly a mission.
+It connects to its robot's bridge (the twin, or a real robot's driver) and to the ground
+station, and is a MAVLink vehicle on the fleet link: heartbeat, telemetry, mission and
+command services, signing, link-loss failsafe (``agent.vehicle``). Pose and battery come
+from the bridge every tick and go out as telemetry.
+
+Mission *execution* (planning, avoidance, battery manager, MCAP log) is the navigation
+issue's work and is not in this build: an accepted mission is stored, reported and can be
+started, but the robot holds its position, and the agent says so in a ``STATUSTEXT``.
 """
 
 from __future__ import annotations
@@ -12,9 +15,10 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import time
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m agent",
         description="The e-puck agent: drives one robot through its bridge (the twin or a real robot's "
@@ -24,15 +28,103 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scenario", required=True, help="scenario file or shipped name, the same the twin and ground load")
     parser.add_argument("--bridge", default="udpout:127.0.0.1:4560",
                         help="the twin's port for this robot: udpout:HOST:PORT (base port + the robot's index in the "
-                             "scenario; default: %(default)s)")
+                             "scenario), or 'none' to run the fleet link alone, holding the start pose (default: %(default)s)")
+    parser.add_argument("--gcs", default="udpout:127.0.0.1:14550",
+                        help="the ground station: udpout:HOST:PORT (default: %(default)s)")
+    parser.add_argument("--key", help="signing key file (from `python -m ground keygen`); required unless --insecure")
+    parser.add_argument("--insecure", action="store_true", help="no MAVLink signing on the fleet link (prints a warning)")
+    parser.add_argument("--failsafe", choices=["hold", "return", "continue", "off"], default="hold",
+                        help="action when the ground's heartbeat is lost (default: %(default)s)")
+    parser.add_argument("--failsafe-timeout-s", type=float, default=5.0,
+                        help="wall-clock seconds without a ground heartbeat before the failsafe acts (default: %(default)s)")
     parser.add_argument("--probe", action="store_true",
-                        help="connect to the bridge, answer ticks with zero wheel speeds and print the sensors")
+                        help="only check the bridge: answer ticks with zero wheel speeds and print the sensors")
     parser.add_argument("--ticks", type=int, default=20, help="with --probe: how many ticks to print (default: %(default)s)")
     parser.add_argument("--timeout-s", type=float, default=5.0,
-                        help="wall-clock wait for the first tick before giving up (default: %(default)s)")
-    args = parser.parse_args(argv)
+                        help="wall-clock wait for the first bridge tick before giving up (default: %(default)s)")
+    parser.add_argument("--duration-s", type=float, default=None, help="stop after this many wall seconds")
+    return parser
 
+
+def _probe(args, scenario) -> int:
     from models.bridge import BridgeClient
+
+    with BridgeClient(args.bridge, args.id) as client:
+        for _ in range(args.ticks):
+            frame = client.recv_frame(args.timeout_s)
+            if frame is None:
+                print(f"error: no tick from {args.bridge} in {args.timeout_s:g} s; is the twin serving "
+                      f"{scenario.name} and is this robot {args.id}'s port right?", file=sys.stderr)
+                return 1
+            ir = " ".join("  -- " if math.isinf(d) else f"{d * 100:4.1f}" for d in frame.ir_m)
+            print(f"t={frame.time_usec / 1e6:8.2f} s  x={frame.x_m:6.3f} y={frame.y_m:6.3f} "
+                  f"yaw={math.degrees(frame.yaw_rad):7.1f} deg  IR[cm] {ir}  battery {frame.battery.remaining_frac:4.0%} "
+                  f"{frame.battery.voltage_v:.2f} V  state {frame.battery.charge_state}"
+                  f"{'  camera ' + str(len(frame.jpeg)) + ' B' if frame.jpeg else ''}", flush=True)
+            client.send_wheels(frame.time_usec, 0.0, 0.0)
+    return 0
+
+
+def _run(args, scenario) -> int:
+    from agent.vehicle import FailsafeConfig, VehicleEndpoint
+    from models.bridge import BridgeClient
+    from models.mavlink_io import mavlink
+    from models.signing import SigningKey
+
+    if args.insecure:
+        key = None
+        print("agent: WARNING: --insecure: the fleet link is not signed; anyone on the network can command this robot",
+              file=sys.stderr)
+    elif not args.key:
+        print("error: --key FILE is required (make one with `python -m ground keygen FILE`), or pass --insecure",
+              file=sys.stderr)
+        return 2
+    else:
+        key = SigningKey.load(args.key)
+    failsafe = FailsafeConfig(enabled=args.failsafe != "off", timeout_s=args.failsafe_timeout_s,
+                              action=args.failsafe if args.failsafe != "off" else "hold")
+    bridge = None if args.bridge == "none" else BridgeClient(args.bridge, args.id)
+    started = time.monotonic()
+    told_no_executor = False
+    with VehicleEndpoint(args.id, scenario, args.gcs, key, failsafe) as vehicle:
+        start = scenario.robot(args.id).start
+        vehicle.state.x_m, vehicle.state.y_m, vehicle.state.yaw_rad = start.x_m, start.y_m, start.yaw_rad
+        print(f"agent {args.id}: fleet link to {args.gcs}{' signed, key ' + key.fingerprint() if key else ' UNSIGNED'}; "
+              f"bridge {args.bridge}", file=sys.stderr, flush=True)
+        try:
+            while args.duration_s is None or time.monotonic() - started < args.duration_s:
+                if bridge is not None:
+                    frame = bridge.recv_frame(0.02)
+                    if frame is not None:
+                        s = vehicle.state
+                        s.time_boot_ms = frame.time_usec // 1000
+                        s.x_m, s.y_m, s.yaw_rad = frame.x_m, frame.y_m, frame.yaw_rad
+                        s.vx_mps = frame.forward_mps * math.cos(frame.yaw_rad)
+                        s.vy_mps = frame.forward_mps * math.sin(frame.yaw_rad)
+                        s.yaw_rate_radps = frame.yaw_rate_radps
+                        b = frame.battery
+                        s.voltage_v, s.current_a, s.remaining_frac = b.voltage_v, b.current_a, b.remaining_frac
+                        s.energy_consumed_j, s.charge_state = b.energy_consumed_j, b.charge_state
+                        bridge.send_wheels(frame.time_usec, 0.0, 0.0)
+                    vehicle.poll(0.0)
+                else:
+                    vehicle.state.time_boot_ms = int((time.monotonic() - started) * 1000)
+                    vehicle.poll(0.02)
+                if any(r[0] == "mission_start" for r in vehicle.requests) and not told_no_executor:
+                    told_no_executor = True
+                    vehicle.statustext(mavlink.MAV_SEVERITY_WARNING,
+                                       "mission executor not built yet: holding position")
+                vehicle.requests.clear()
+        except KeyboardInterrupt:
+            pass
+        finally:
+            if bridge is not None:
+                bridge.close()
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
     from models.errors import EpuckFleetError
     from models.scenario import load_scenario
 
@@ -42,26 +134,10 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: robot {args.id} is not in scenario {scenario.name} "
                   f"(robots: {', '.join(str(r.id) for r in scenario.robots)})", file=sys.stderr)
             return 2
-        if not args.probe:
-            print("error: the mission executor is not built yet; use --probe to check the bridge", file=sys.stderr)
-            return 2
-        with BridgeClient(args.bridge, args.id) as client:
-            for tick in range(args.ticks):
-                frame = client.recv_frame(args.timeout_s)
-                if frame is None:
-                    print(f"error: no tick from {args.bridge} in {args.timeout_s:g} s; is the twin serving "
-                          f"{scenario.name} and is this robot {args.id}'s port right?", file=sys.stderr)
-                    return 1
-                ir = " ".join("  -- " if math.isinf(d) else f"{d * 100:4.1f}" for d in frame.ir_m)
-                print(f"t={frame.time_usec / 1e6:8.2f} s  x={frame.x_m:6.3f} y={frame.y_m:6.3f} "
-                      f"yaw={math.degrees(frame.yaw_rad):7.1f} deg  IR[cm] {ir}  battery {frame.battery.remaining_frac:4.0%} "
-                      f"{frame.battery.voltage_v:.2f} V  state {frame.battery.charge_state}"
-                      f"{'  camera ' + str(len(frame.jpeg)) + ' B' if frame.jpeg else ''}", flush=True)
-                client.send_wheels(frame.time_usec, 0.0, 0.0)
+        return _probe(args, scenario) if args.probe else _run(args, scenario)
     except EpuckFleetError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    return 0
 
 
 if __name__ == "__main__":

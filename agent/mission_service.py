@@ -224,6 +224,7 @@ class MissionService:
             return
         if upload.retries >= MAX_RETRIES:
             self._upload = None
+            self._finished = (upload.partner, len(upload.items) - 1, mavlink.MAV_MISSION_OPERATION_CANCELLED)
             self._ack(upload.partner, mavlink.MAV_MISSION_OPERATION_CANCELLED)
             self.say(mavlink.MAV_SEVERITY_WARNING,
                      f"mission upload cancelled: item {len(upload.items)} not received after {MAX_RETRIES} retries")

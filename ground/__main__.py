@@ -22,12 +22,17 @@ from models.errors import EpuckFleetError
 # name -> ("module:function", one-line help). Each function gets the parsed argv rest.
 BENCH_SUITES: dict[str, tuple[str, str]] = {
     "twin": ("ground.bench_twin:run", "real-time factor of the twin: bare physics, in-process, lockstep bridge processes"),
+    "planning": ("ground.bench_planning:run", "learned planners: PDQN vs DQN steps, generalisation, paper-2 models, ONNX latency"),
     "schedule": ("ground.scheduling.bench:run", "MOPFOA vs NSGA-II, MOEA/D, OOA, HBO, heuristics: hypervolume, IGD+, time"),
 }
 
 # name -> ("module:function", one-line help); the function takes argv (list[str]) and returns an exit code.
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "keygen": ("ground.keys:main", "write a new MAVLink signing key file (mode 0600)"),
+    "netem": ("ground.netem:main", "run a seeded fault-injecting UDP proxy (drop, duplicate, reorder, delay, corrupt)"),
     "train": ("ground.train_dqn:main", "train a PDQN or DQN planner (presets: pdqn-general, dqn-general, paper2-dqn)"),
+    "export": ("ground.export:main", "export a trained Q-network to ONNX with its model card (checked, parity 1e-5)"),
+    "federated": ("ground.federated:main", "federated DQN on the greenhouse (FedAvg; in-process or Flower)"),
     "schedule": ("ground.scheduling.cli:main", "schedule a scenario's tasks (MOPFOA or a baseline), print/plot the front"),
     "calibrate-energy": ("ground.scheduling.calibrate:main", "fit the scheduler's energy model by driving a robot in the twin"),
 }

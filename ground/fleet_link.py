@@ -89,6 +89,7 @@ class RobotStatus:
     mission_state: int = 0
     items_reached: set = field(default_factory=set)
     statustexts: list = field(default_factory=list)  # (wall s, severity, text)
+    text_chunks: dict = field(default_factory=dict, repr=False)
     heartbeats: int = 0
     messages: int = 0
     last_relay_s: float = -math.inf
@@ -230,13 +231,28 @@ class FleetLink:
         elif kind == "MISSION_ITEM_REACHED":
             status.items_reached.add(message.seq)
         elif kind == "STATUSTEXT":
-            text = message.text if isinstance(message.text, str) else message.text.decode("utf-8", "replace")
-            status.statustexts.append((now, message.severity, text.rstrip("\0")))
-            del status.statustexts[:-200]
-            self.on_event(source, text.rstrip("\0"))
+            text = self._statustext(status, message)
+            if text is not None:
+                status.statustexts.append((now, message.severity, text))
+                del status.statustexts[:-200]
+                self.on_event(source, text)
         if kind in MISSION_PROTOCOL or kind == "COMMAND_ACK":
             if getattr(message, "target_system", GCS_SYSTEM_ID) in (0, GCS_SYSTEM_ID):
                 status.inbox.put(message)
+
+    @staticmethod
+    def _statustext(status: RobotStatus, message) -> str | None:
+        """The whole text, reassembling MAVLink 2 chunks (``id`` > 0); None until complete."""
+        raw = message.text if isinstance(message.text, bytes) else message.text.encode("utf-8", "replace")
+        piece = raw.split(b"\0", 1)[0]
+        if not message.id:
+            return piece.decode("utf-8", "replace")
+        chunks = status.text_chunks.setdefault(message.id, {})
+        chunks[message.chunk_seq] = piece
+        if len(piece) == 50:
+            return None  # more to come
+        del status.text_chunks[message.id]
+        return b"".join(chunks[i] for i in sorted(chunks)).decode("utf-8", "replace")
 
     # -- queries -------------------------------------------------------------------------
 
@@ -316,9 +332,11 @@ class FleetLink:
                 if retries >= MAX_RETRIES:
                     raise LinkTimeout(robot_id, f"mission upload ({len(items)} items)")
                 retries += 1
-                if sent_any_item and 0 <= last_seq < len(items):
+                if sent_any_item and 0 <= last_seq < len(items) and retries <= 2:
+                    # our item or the vehicle's next request (or its final ACK) was lost
                     self._send_to(robot_id, items[last_seq].to_wire(robot_id, AGENT_COMPONENT_ID, last_seq))
-                else:
+                else:  # the vehicle may have given the transfer up: start it again
+                    sent_any_item, last_seq = False, -1
                     self._send_to(robot_id, count)
                 continue
             if message.get_type() == "MISSION_ACK":

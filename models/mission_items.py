@@ -14,7 +14,10 @@ Supported commands:
 | ``MAV_CMD_DOCK_AND_CHARGE`` = ``MAV_CMD_USER_1`` (31010) | param1 = charger index (file order), param2 = target SoC [%] | dock at that charger and charge |
 
 ``check_item`` returns the ``MAV_MISSION_RESULT`` for an item (``MAV_MISSION_ACCEPTED``
-when fine) with a reason a person can act on; the agent uses it to accept or reject an
+when fine) with a reason a person can act on: ``UNSUPPORTED`` (command), ``UNSUPPORTED_FRAME``,
+``INVALID_PARAM5_X`` / ``INVALID_PARAM6_Y`` for a point outside the arena (x or y),
+``INVALID_PARAM5_X`` for a point inside an obstacle or unreachable (pymavlink 2.4.50's
+enum has no dedicated code), ``INVALID_PARAM1/2`` for bad parameters; the agent uses it to accept or reject an
 upload, the ground to check a mission before sending it.
 """
 
@@ -110,16 +113,18 @@ def check_item(item: MissionItem, scenario: Scenario, robot_id: int) -> tuple[in
         if not 0 <= item.param1 <= MAX_SERVICE_S:
             return mavlink.MAV_MISSION_INVALID_PARAM1, f"service time {item.param1:g} s must be in [0, {MAX_SERVICE_S:g}] s"
         grid = scenario.grid
-        if not (0 <= item.x_m <= scenario.arena.width_m and 0 <= item.y_m <= scenario.arena.height_m):
-            return mavlink.MAV_MISSION_X_Y_OUT_OF_RANGE, (
+        inside_x = 0 <= item.x_m <= scenario.arena.width_m
+        if not (inside_x and 0 <= item.y_m <= scenario.arena.height_m):
+            code = mavlink.MAV_MISSION_INVALID_PARAM6_Y if inside_x else mavlink.MAV_MISSION_INVALID_PARAM5_X
+            return code, (
                 f"({item.x_m:g}, {item.y_m:g}) m is outside the {scenario.arena.width_m:g} x {scenario.arena.height_m:g} m arena"
             )
         if not grid.is_free_xy(item.x_m, item.y_m):
             blocker = next((o.id for o in scenario.obstacles if float(o.distance_to(item.x_m, item.y_m)) < 0.05), "the wall")
-            return mavlink.MAV_MISSION_X_Y_OUT_OF_RANGE, f"({item.x_m:g}, {item.y_m:g}) m is inside or against {blocker}"
+            return mavlink.MAV_MISSION_INVALID_PARAM5_X, f"({item.x_m:g}, {item.y_m:g}) m is inside or against {blocker}"
         start = scenario.robot(robot_id).start.xy
         if not math.isfinite(grid.distance_field(start)[grid.cell_of(item.x_m, item.y_m)]):
-            return mavlink.MAV_MISSION_X_Y_OUT_OF_RANGE, f"({item.x_m:g}, {item.y_m:g}) m cannot be reached from the robot's area"
+            return mavlink.MAV_MISSION_INVALID_PARAM5_X, f"({item.x_m:g}, {item.y_m:g}) m cannot be reached from the robot's area"
     elif item.command == mavlink.MAV_CMD_DO_GRIPPER:
         if item.param2 not in (mavlink.GRIPPER_ACTION_GRAB, mavlink.GRIPPER_ACTION_RELEASE):
             return mavlink.MAV_MISSION_INVALID_PARAM2, f"gripper action {item.param2:g} must be 1 (grab) or 0 (release)"

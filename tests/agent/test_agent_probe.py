@@ -42,11 +42,11 @@ def test_probe_reads_the_bridge_and_keeps_lockstep_going():
     assert "battery  60%" in lines[0]
 
 
-def test_unknown_robot_and_missing_executor_are_clear_errors():
+def test_unknown_robot_and_missing_key_are_clear_errors():
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     result = subprocess.run([sys.executable, "-m", "agent", "--id", "9", "--scenario", "greenhouse"],
                             cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
     assert result.returncode == 2 and "robot 9 is not in scenario greenhouse" in result.stderr
     result = subprocess.run([sys.executable, "-m", "agent", "--id", "1", "--scenario", "greenhouse"],
                             cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
-    assert result.returncode == 2 and "--probe" in result.stderr
+    assert result.returncode == 2 and "--key FILE is required" in result.stderr and "--insecure" in result.stderr

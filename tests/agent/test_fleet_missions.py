@@ -1,0 +1,213 @@
+"""Mission and command services over the fleet link: real UDP, real pymavlink, signed."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from ground.fleet_link import CommandFailed, MissionRejected
+from ground.netem import Impairment, NetemProxy
+from models.fleet import AgentMode
+from models.mavlink_io import mavlink
+from models.mission_items import MAV_CMD_DOCK_AND_CHARGE, MissionItem
+from models.scenario import load_document
+
+
+def _mission(n: int) -> list[MissionItem]:
+    items = []
+    for i in range(n):
+        kind = i % 4
+        if kind == 0:
+            items.append(MissionItem.waypoint(round(0.3 + 0.05 * (i % 40), 2), 0.3, float(i % 7)))
+        elif kind == 1:
+            items.append(MissionItem.gripper(grab=True))
+        elif kind == 2:
+            items.append(MissionItem.waypoint(2.8, round(0.15 + 0.01 * (i % 20), 2), 1.5))
+        else:
+            items.append(MissionItem.dock_and_charge(i % 2, 80.0))
+    return items
+
+
+def _same(a: list[MissionItem], b: list[MissionItem]) -> bool:
+    key = lambda m: (m.command, round(m.x_m, 4), round(m.y_m, 4), m.param1, m.param2, m.frame)  # noqa: E731
+    return [key(x) for x in a] == [key(x) for x in b]
+
+
+def test_upload_then_download_gives_the_same_items(fleet):
+    ground, start = fleet
+    agent = start(1)
+    ground.wait_for_robots([1], 5)
+    items = _mission(12)
+    mission_id = ground.upload_mission(1, items)
+    assert mission_id == agent.vehicle.mission.mission_id > 0
+    assert _same(ground.download_mission(1), items)
+    time.sleep(1.2)  # MISSION_CURRENT streams at 1 Hz and carries the mission id
+    assert ground.status(1).mission_id == mission_id and ground.status(1).mission_total == 12
+
+
+def test_a_50_item_upload_survives_20_percent_loss_duplicates_and_reordering(fleet):
+    ground, start = fleet
+    impairment = Impairment(drop=0.2, duplicate=0.1, reorder=0.1)
+    with NetemProxy(("127.0.0.1", ground.port), impairment, seed=7) as proxy:
+        start(1, port=proxy.port)
+        ground.wait_for_robots([1], 10)
+        items = _mission(50)
+        ground.upload_mission(1, items)
+        assert _same(ground.download_mission(1), items)
+        up, down = proxy.counters.upstream, proxy.counters.downstream
+    assert up.dropped > 10 and down.dropped > 10 and up.duplicated > 0 and up.reordered > 0
+
+
+def test_a_failed_upload_leaves_the_old_mission(fleet):
+    ground, start = fleet
+    agent = start(1)
+    ground.wait_for_robots([1], 5)
+    good = _mission(6)
+    first_id = ground.upload_mission(1, good)
+    bad = _mission(6)
+    bad[3] = MissionItem.waypoint(1.0, 0.65)  # inside shelf-a
+    with pytest.raises(MissionRejected) as info:
+        ground.upload_mission(1, bad)
+    assert info.value.item == 3 and info.value.result == mavlink.MAV_MISSION_INVALID_PARAM5_X
+    assert "shelf-a" in info.value.reason
+    assert agent.vehicle.mission.mission_id == first_id
+    assert _same(ground.download_mission(1), good)
+
+
+POCKET = {  # a free pocket walled off inside the arena: reachable by nobody
+    "name": "pocket",
+    "arena": {"width_m": 1.5, "height_m": 1.0},
+    "obstacles": [
+        {"id": "n", "kind": "box", "x_m": 1.2, "y_m": 0.85, "size_x_m": 0.4, "size_y_m": 0.04},
+        {"id": "s", "kind": "box", "x_m": 1.2, "y_m": 0.45, "size_x_m": 0.4, "size_y_m": 0.04},
+        {"id": "w", "kind": "box", "x_m": 1.0, "y_m": 0.65, "size_x_m": 0.04, "size_y_m": 0.44},
+        {"id": "e", "kind": "box", "x_m": 1.4, "y_m": 0.65, "size_x_m": 0.04, "size_y_m": 0.44},
+    ],
+    "chargers": [{"id": "pad", "pose": {"x_m": 0.2, "y_m": 0.2}, "power_w": 2.5}],
+    "robots": [{"id": 1, "start": {"x_m": 0.4, "y_m": 0.4}, "home_charger": "pad"}],
+}
+
+
+@pytest.mark.parametrize(
+    "item, result, words",
+    [
+        (MissionItem(mavlink.MAV_CMD_NAV_LAND, 0.5, 0.5), mavlink.MAV_MISSION_UNSUPPORTED, "not supported"),
+        (MissionItem(mavlink.MAV_CMD_NAV_WAYPOINT, 0.5, 0.5, frame=mavlink.MAV_FRAME_GLOBAL), mavlink.MAV_MISSION_UNSUPPORTED_FRAME, "frame"),
+        (MissionItem.waypoint(5.0, 0.5), mavlink.MAV_MISSION_INVALID_PARAM5_X, "outside"),
+        (MissionItem.waypoint(0.5, -1.0), mavlink.MAV_MISSION_INVALID_PARAM6_Y, "outside"),
+        (MissionItem.waypoint(1.0, 0.65), mavlink.MAV_MISSION_INVALID_PARAM5_X, "inside or against w"),
+        (MissionItem.waypoint(1.2, 0.65), mavlink.MAV_MISSION_INVALID_PARAM5_X, "cannot be reached"),
+        (MissionItem.waypoint(0.5, 0.5, -3.0), mavlink.MAV_MISSION_INVALID_PARAM1, "service time"),
+        (MissionItem(mavlink.MAV_CMD_DO_GRIPPER, param1=1, param2=5), mavlink.MAV_MISSION_INVALID_PARAM2, "gripper action"),
+        (MissionItem(MAV_CMD_DOCK_AND_CHARGE, param1=4, param2=80), mavlink.MAV_MISSION_INVALID_PARAM1, "charger index"),
+        (MissionItem(MAV_CMD_DOCK_AND_CHARGE, param1=0, param2=150), mavlink.MAV_MISSION_INVALID_PARAM2, "target charge"),
+    ],
+)
+def test_each_bad_item_gets_its_error_and_a_statustext(fleet, item, result, words):
+    ground, start = fleet
+    start(1, scenario=load_document(POCKET, "pocket"))
+    ground.wait_for_robots([1], 5)
+    with pytest.raises(MissionRejected) as info:
+        ground.upload_mission(1, [MissionItem.waypoint(0.5, 0.5), item])
+    assert info.value.result == result
+    assert info.value.item == 1
+    assert words in info.value.reason
+    assert any("mission item 1 rejected" in text for _, _, text in ground.status(1).statustexts)
+
+
+def test_commands_arm_start_and_answer_with_the_right_results(fleet):
+    ground, start = fleet
+    agent = start(1)
+    ground.wait_for_robots([1], 5)
+    with pytest.raises(CommandFailed) as info:
+        ground.start_mission(1)  # not armed
+    assert info.value.result == mavlink.MAV_RESULT_DENIED
+    ground.arm(1)
+    with pytest.raises(CommandFailed) as info:
+        ground.start_mission(1)  # no mission
+    assert info.value.result == mavlink.MAV_RESULT_FAILED
+    ground.upload_mission(1, _mission(4))
+    ground.start_mission(1)
+    assert agent.vehicle.state.mode == AgentMode.NAVIGATING and agent.vehicle.state.armed
+    with pytest.raises(CommandFailed) as info:
+        ground.arm(1, False)  # disarm while navigating needs force
+    assert info.value.result == mavlink.MAV_RESULT_DENIED
+    ground.command(1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196)
+    assert not agent.vehicle.state.armed and agent.vehicle.state.mode == AgentMode.IDLE
+    with pytest.raises(CommandFailed) as info:
+        ground.command(1, mavlink.MAV_CMD_NAV_TAKEOFF)
+    assert info.value.result == mavlink.MAV_RESULT_UNSUPPORTED
+    ground.arm(1)
+    ground.command(1, mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(AgentMode.RETURNING))
+    assert agent.vehicle.state.mode == AgentMode.RETURNING
+    with pytest.raises(CommandFailed):
+        ground.command(1, mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(AgentMode.DEPLETED))
+    time.sleep(1.1)
+    assert ground.status(1).mode == AgentMode.RETURNING and ground.status(1).armed  # from the heartbeat
+
+
+def test_a_retransmitted_command_runs_once(fleet):
+    ground, start = fleet
+    agent = start(1)
+    ground.wait_for_robots([1], 5)
+    ground.arm(1)
+    ground.upload_mission(1, _mission(4))
+    for confirmation in (0, 1, 2):  # the same MISSION_START sent three times, as a GCS retrying would
+        ground._send_to(1, mavlink.MAVLink_command_long_message(1, 1, mavlink.MAV_CMD_MISSION_START, confirmation, 0, 0, 0, 0, 0, 0, 0))
+        time.sleep(0.1)
+    acks = []
+    while not ground.status(1).inbox.empty():
+        message = ground.status(1).inbox.get()
+        if message.get_type() == "COMMAND_ACK":
+            acks.append(message.result)
+    assert acks == [mavlink.MAV_RESULT_ACCEPTED] * 3
+    assert [r for r in agent.vehicle.requests if r[0] == "mission_start"] == [("mission_start", 0.0)]
+
+
+def test_message_intervals_and_one_shot_requests(fleet):
+    ground, start = fleet
+    start(1)
+    ground.wait_for_robots([1], 5)
+    received = []
+    ground.on_event = lambda r, t: None
+    ground.set_message_interval(1, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20.0)
+    before = ground.status(1).messages
+    time.sleep(1.0)
+    assert ground.status(1).messages - before > 20  # 20 Hz positions plus the other streams
+    ground.command(1, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+    with pytest.raises(CommandFailed):
+        ground.command(1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_RAW_IMU, 1e5)
+    assert received == []
+
+
+def test_the_ground_relays_positions_keeping_the_source_system(fleet):
+    ground, start = fleet
+    one, two = start(1), start(2)
+    ground.wait_for_robots([1, 2], 5)
+    deadline = time.monotonic() + 5
+    while (2 not in one.vehicle.neighbours or 1 not in two.vehicle.neighbours) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    neighbour = one.vehicle.neighbours[2]
+    start2 = two.vehicle.scenario.robot(2).start
+    assert neighbour.system_id == 2
+    assert neighbour.x_m == pytest.approx(start2.x_m, abs=1e-3) and neighbour.y_m == pytest.approx(start2.y_m, abs=1e-3)
+    assert ground.stats.relayed > 0
+
+
+def test_the_ground_marks_a_silent_robot_lost_and_finds_it_again(fleet):
+    ground, start = fleet
+    agent = start(1)
+    ground.wait_for_robots([1], 5)
+    agent.running.clear()
+    deadline = time.monotonic() + 5
+    while not ground.status(1).lost and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert ground.status(1).lost
+    agent.running.set()
+    deadline = time.monotonic() + 5
+    while ground.status(1).lost and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not ground.status(1).lost
+    assert ground.stats.lost_events == 1 and ground.stats.found_events == 1
+    assert any("lost" in text for _, text in ground.events) and any("found" in text for _, text in ground.events)
