@@ -60,5 +60,5 @@ def test_egocentric_patch_on_a_crafted_map():
 
 
 def test_paper2_observation_scales_cells_to_unit_range():
-    obs = build_paper2(PAPER2_V1, np.array([[0, 0], [9, 9], [3, 6]]))
+    obs = build_paper2(PAPER2_V1, np.array([[0, 0], [9, 9], [3, 6]]))  # (row, col) in, (x, y) out
     np.testing.assert_allclose(obs, [[0, 0], [1, 1], [6 / 9, 3 / 9]], rtol=1e-6)

@@ -1,0 +1,295 @@
+"""``python -m ground bench planning [--quick]``: the learned planners against their goals.
+
+(a) sample efficiency: env steps until the greedy policy first reaches a success
+    threshold on held-out static maps, PDQN vs plain DQN, same everything else, median
+    over seeds -> ``per_over_uniform_steps`` (< 1: prioritized replay + double Q needs
+    fewer steps). A run that never reaches it counts its whole budget (censored; the
+    number of such runs is reported).
+(b) generalisation of the *shipped* general PDQN (``models/onnx/pdqn_general.onnx``,
+    through onnxruntime) on generated scenarios ``random:100000...`` (the scenario
+    generator at 5 cm cells, never used in training, which used procedural grids at
+    12 cm): start at a robot's start, goal at a charger or task; static, then with four
+    moving obstacles (3 x 3-cell footprints, 25-75 % of the robot's speed). Path length
+    over A*'s (8-connected) on the static successes.
+(c) the paper-2 models on ``greenhouse``: test success from every free cell and the rate
+    of paths as short as BFS's (4-connected), centralised DQN and federated DQN.
+(d) latency of one decision (one observation -> Q-values) with onnxruntime and with
+    eager torch on the same weights, in one process (``onnx_pdqn_us``, ``torch_pdqn_us``);
+    building the observation is timed separately (``obs_build_us``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from statistics import median
+
+import numpy as np
+
+from models.onnx_policy import OnnxQPolicy, shipped_model
+
+
+def _print_table(title: str, header: list[str], rows: list[list]) -> None:
+    widths = [max(len(str(h)), *(len(_fmt(r[i])) for r in rows)) for i, h in enumerate(header)]
+    print(f"\n{title}")
+    print("  " + "  ".join(str(h).ljust(w) for h, w in zip(header, widths)))
+    for r in rows:
+        print("  " + "  ".join(_fmt(v).ljust(w) for v, w in zip(r, widths)))
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+# ----------------------------------------------------------------------------- (a)
+
+
+def sample_efficiency(quick: bool, out_dir: Path) -> dict[str, float]:
+    from ground.train_dqn import Config, train
+
+    seeds = [1] if quick else [1, 2, 3, 4, 5]
+    budget = 6_000 if quick else 60_000
+    threshold = 0.8 if quick else 0.9
+    env_kwargs = '{"movers": [0, 0], "rows": [10, 16], "cols": [10, 16]}'
+    results: dict[str, list] = {"pdqn": [], "dqn": []}
+    rows = []
+    for algo in ("pdqn", "dqn"):
+        for seed in seeds:
+            config = Config(env_id="epuck/GridGeneral-v0", env_kwargs=env_kwargs, seed=seed, total_timesteps=budget,
+                            num_envs=16, hidden="128,128", gamma=0.95, learning_starts=1000,
+                            eval_every=1_000 if quick else 2_500, eval_episodes=50 if quick else 100,
+                            success_threshold=threshold, stop_at_threshold=True, prioritized=algo == "pdqn",
+                            double=algo == "pdqn", out_dir=str(out_dir), run_name=f"{algo}-s{seed}", progress=False,
+                            plots=False)
+            summary = train(config, command="python -m ground bench planning" + (" --quick" if quick else ""))
+            steps = summary["steps_to_threshold"]
+            results[algo].append(steps)
+            rows.append([algo, seed, steps if steps is not None else f">{budget}", summary["final_eval"]["success_rate"],
+                         summary["wall_s"]])
+    _print_table(f"(a) env steps to a greedy success rate >= {threshold} on held-out static maps",
+                 ["algo", "seed", "steps", "success at stop", "wall s"], rows)
+    med = {a: median([s if s is not None else budget for s in v]) for a, v in results.items()}
+    censored = {a: sum(s is None for s in v) for a, v in results.items()}
+    print(f"  median steps: PDQN {med['pdqn']:.0f}, DQN {med['dqn']:.0f} (runs that never got there: "
+          f"PDQN {censored['pdqn']}, DQN {censored['dqn']}, counted at the budget {budget})")
+    return {"pdqn_steps_median": float(med["pdqn"]), "dqn_steps_median": float(med["dqn"]),
+            "per_over_uniform_steps": float(med["pdqn"] / med["dqn"]), "seeds": float(len(seeds)),
+            "pdqn_runs_censored": float(censored["pdqn"]), "dqn_runs_censored": float(censored["dqn"])}
+
+
+# ----------------------------------------------------------------------------- (b)
+
+
+def _rollout(policy: OnnxQPolicy, env) -> dict[str, np.ndarray]:
+    obs, _ = env.reset(seed=0)
+    n = env.num_envs
+    finished = np.zeros(n, dtype=bool)
+    out = {k: np.zeros(n) for k in ("success", "collided", "path_m", "steps")}
+    for _ in range(100_000):
+        obs, _, term, trunc, info = env.step(policy.q_values(obs).argmax(axis=1))
+        done = (term | trunc) & ~finished
+        for key in ("success", "collided", "path_m", "steps"):
+            src = info["is_success"] if key == "success" else info[key]
+            out[key] = np.where(done, src, out[key])
+        finished |= done
+        if finished.all():
+            break
+    return out
+
+
+def generalisation(quick: bool) -> dict[str, float]:
+    from ground.planners import astar
+    from models.learned_planner import LearnedPlanner
+    from models.scenario import load_scenario
+    from twin.gridenv import GridVecEnv, scenario_episodes
+
+    count = 60 if quick else 500
+    t0 = time.time()
+    scenarios = [load_scenario(f"random:{100_000 + k}") for k in range(count)]
+    load_s = time.time() - t0
+    static = scenario_episodes(scenarios, np.random.default_rng(2024))
+    dynamic = scenario_episodes(scenarios, np.random.default_rng(2024), movers=4, mover_radius=(1,))
+    policy = OnnxQPolicy.load(shipped_model("pdqn_general"))
+    figures: dict[str, float] = {"maps": float(count)}
+    rows = []
+    for name, episodes in (("static", static), ("dynamic", dynamic)):
+        env = GridVecEnv(len(episodes), "general", episodes=episodes, seed=0)
+        env.cycle = False
+        t0 = time.time()
+        res = _rollout(policy, env)
+        wall = time.time() - t0
+        ok = res["success"].astype(bool)
+        figures[f"pdqn_success_{name}"] = float(ok.mean())
+        figures[f"pdqn_collision_{name}"] = float(res["collided"].mean())
+        figures[f"pdqn_timeout_{name}"] = float((~ok & ~res["collided"].astype(bool)).mean())
+        astar_m = np.array([astar.plan(s.grid, e.start_rc, e.goal_rc, connectivity=8).length_m
+                            for s, e in zip(scenarios, episodes)])
+        ratio = res["path_m"][ok] / astar_m[ok]
+        figures[f"pdqn_path_over_astar_{name}"] = float(ratio.mean()) if ok.any() else math.nan
+        rows.append([name, count, float(ok.mean()), float(res["collided"].mean()), figures[f"pdqn_timeout_{name}"],
+                     figures[f"pdqn_path_over_astar_{name}"], float(np.max(ratio)) if ok.any() else math.nan, wall])
+        if name == "static":
+            figures["pdqn_path_over_astar"] = figures["pdqn_path_over_astar_static"]
+            figures["pdqn_optimal_rate_static"] = float(np.mean(ratio <= 1 + 1e-9)) if ok.any() else math.nan
+            static_res = res
+    _print_table(f"(b) shipped general PDQN (onnxruntime) on {count} generated scenarios never seen in training "
+                 f"(loading them took {load_s:.0f} s)",
+                 ["obstacles", "maps", "success", "collision", "timeout", "path/A* mean", "path/A* max", "wall s"], rows)
+    # The agent's own path (observer + batch-1 policy) must give the same static paths.
+    planner = LearnedPlanner()
+    agree = 0
+    checked = min(20, count)
+    for s, e, path_m, ok in zip(scenarios[:checked], static[:checked], static_res["path_m"], static_res["success"]):
+        try:
+            cells = planner.plan(s.grid, s.grid.center_of(e.start_rc), s.grid.center_of(e.goal_rc))
+            length = sum(math.hypot(a[0] - b[0], a[1] - b[1]) for a, b in zip(cells, cells[1:])) * s.grid.cell_m
+            agree += bool(ok) and abs(length - path_m) < 1e-9
+        except Exception:
+            agree += not ok
+    figures["agent_path_agrees_frac"] = agree / checked
+    print(f"  the agent's planner (models.learned_planner, batch 1) agrees with the batched rollout on {agree}/{checked} maps")
+    return figures
+
+
+# ----------------------------------------------------------------------------- (c)
+
+
+def paper2(quick: bool) -> dict[str, float]:
+    from ground.planners import PLANNERS, bfs
+    from models.observation import PAPER2_V1
+    from models.scenario import load_scenario
+    from twin.gridenv import make_paper2_eval
+
+    scenario = load_scenario("greenhouse")
+    grid = scenario.grid
+    figures: dict[str, float] = {}
+    rows = []
+    for key, name in (("centralised", "dqn_greenhouse"), ("federated", "fedavg_dqn_greenhouse")):
+        path = shipped_model(name)
+        if not path.exists():
+            print(f"  (c) {path} is not there; skipped")
+            continue
+        policy = OnnxQPolicy.load(path, expected_spec=PAPER2_V1)
+        env = make_paper2_eval()
+        episodes = list(env.episodes)
+        res = _rollout(policy, env)
+        ok = res["success"].astype(bool)
+        best = np.array([bfs.plan(grid, e.start_rc, e.goal_rc, 4).moves for e in episodes])
+        ratio = res["steps"][ok] / best[ok]
+        figures[f"paper2_{key}_test_success"] = float(ok.mean())
+        figures[f"paper2_{key}_shortest_rate"] = float(np.mean(ratio <= 1 + 1e-9) * ok.mean()) if ok.any() else 0.0
+        figures[f"paper2_{key}_path_over_bfs"] = float(ratio.mean()) if ok.any() else math.nan
+        rows.append([key, name, len(episodes), float(ok.mean()), figures[f"paper2_{key}_shortest_rate"],
+                     figures[f"paper2_{key}_path_over_bfs"]])
+    _print_table("(c) paper-2 models on greenhouse, tested from every free cell",
+                 ["training", "model", "starts", "success", "shortest-path rate", "path/BFS"], rows)
+    start = grid.cell_of(*scenario.robots[0].start.xy)
+    goal = grid.cell_of(*scenario.chargers[0].pose.xy)
+    table = []
+    for name, plan in PLANNERS.items():
+        r = plan(grid, start, goal, connectivity=4, rng=np.random.default_rng(0))
+        table.append([name, r.moves, r.length_m, r.expanded])
+    for key, name in (("DQN", "dqn_greenhouse"), ("FDQN", "fedavg_dqn_greenhouse")):
+        if shipped_model(name).exists():
+            policy = OnnxQPolicy.load(shipped_model(name), expected_spec=PAPER2_V1)
+            from models.observation import build_paper2, move_deltas
+
+            cell, cells = start, [start]
+            for _ in range(100):
+                if cell == goal:
+                    break
+                d = move_deltas(PAPER2_V1)[policy.act(build_paper2(PAPER2_V1, np.array([cell]))[0])]
+                cell = (cell[0] + int(d[0]), cell[1] + int(d[1]))
+                cells.append(cell)
+            moves = len(cells) - 1 if cell == goal else math.nan
+            table.append([key, moves, moves * grid.cell_m, len(cells) if cell == goal else math.nan])
+    _print_table(f"    planners on greenhouse from robot 1's start {start} to the charger {goal} "
+                 "(4-connected; search space = cells expanded / tree nodes; a learned policy searches only its path)",
+                 ["planner", "path cells", "length m", "search space"], table)
+    return figures
+
+
+# ----------------------------------------------------------------------------- (d)
+
+
+def latency(quick: bool) -> dict[str, float]:
+    import onnx
+    import torch
+    from onnx import numpy_helper
+
+    from models.learned_planner import LearnedPlanner
+    from models.networks import QNetwork
+    from models.scenario import load_scenario
+
+    torch.set_num_threads(1)
+    path = shipped_model("pdqn_general")
+    policy = OnnxQPolicy.load(path)
+    weights = {i.name: torch.as_tensor(numpy_helper.to_array(i).copy()) for i in onnx.load(str(path)).graph.initializer}
+    hidden = tuple(int(weights[k].shape[0]) for k in sorted(weights) if k.endswith("weight"))[:-1]
+    net = QNetwork(policy.obs_dim, policy.n_actions, hidden).eval()
+    net.load_state_dict(weights)
+    scenario = load_scenario("warehouse")
+    session = LearnedPlanner().session(scenario.grid, scenario.chargers[0].pose.xy)
+    start = scenario.grid.cell_of(*scenario.robots[0].start.xy)
+    obs = session.observer.observe(start)
+    reps = 300 if quick else 3000
+    x = obs[None]
+    xt = torch.as_tensor(x)
+    for _ in range(50):
+        policy.q_values(x)
+        with torch.no_grad():
+            net(xt)
+
+    def timed(fn) -> float:
+        samples = []
+        for _ in range(5):
+            t0 = time.perf_counter()
+            for _ in range(reps):
+                fn()
+            samples.append((time.perf_counter() - t0) / reps * 1e6)
+        return min(samples)
+
+    def torch_decision():
+        with torch.no_grad():
+            return net(torch.as_tensor(x)).numpy()
+
+    onnx_us = timed(lambda: policy.q_values(x))
+    torch_us = timed(torch_decision)
+    obs_us = timed(lambda: session.observer.observe(start))
+    with torch.no_grad():
+        diff = float(np.max(np.abs(policy.q_values(x) - net(xt).numpy())))
+    _print_table("(d) one decision of the general PDQN, batch 1, one thread (best of 5 x %d)" % reps,
+                 ["runtime", "us per decision"], [["onnxruntime", onnx_us], ["eager torch", torch_us],
+                                                   ["(observation build)", obs_us]])
+    print(f"  onnxruntime / torch = {onnx_us / torch_us:.2f}; outputs differ by {diff:.1e}")
+    return {"onnx_pdqn_us": onnx_us, "torch_pdqn_us": torch_us, "obs_build_us": obs_us,
+            "onnx_over_torch": onnx_us / torch_us}
+
+
+def run(quick: bool) -> dict[str, float]:
+    import tempfile
+
+    figures: dict[str, float] = {}
+    start = time.time()
+    with tempfile.TemporaryDirectory(prefix="bench-planning-") as tmp:
+        figures.update(sample_efficiency(quick, Path(tmp)))
+    figures.update(generalisation(quick))
+    figures.update(paper2(quick))
+    figures.update(latency(quick))
+    figures["wall_s"] = time.time() - start
+    goals = [("pdqn_success_static", ">=", 0.99), ("pdqn_path_over_astar", "<=", 1.05),
+             ("pdqn_success_dynamic", ">=", 0.95), ("per_over_uniform_steps", "<", 1.0),
+             ("paper2_centralised_test_success", ">=", 1.0), ("paper2_centralised_shortest_rate", ">=", 1.0),
+             ("paper2_federated_test_success", ">=", 1.0), ("paper2_federated_shortest_rate", ">=", 1.0),
+             ("onnx_pdqn_us", "<=", 20.0)]
+    rows = []
+    for key, op, goal in goals:
+        value = figures.get(key, math.nan)
+        met = {"<=": value <= goal, ">=": value >= goal, "<": value < goal}[op]
+        rows.append([key, value, f"{op} {goal:g}", "yes" if met else "NO"])
+    _print_table(f"goals{' (quick run: small budgets, not the reported figures)' if quick else ''}",
+                 ["figure", "value", "goal", "met"], rows)
+    return figures

@@ -1,0 +1,57 @@
+"""Federated DQN: FedAvg arithmetic, a tiny in-process run, and Flower when installed."""
+
+import json
+
+import numpy as np
+import pytest
+
+from ground.federated import DQNClient, FedConfig, fedavg, get_parameters, run
+from models.errors import ConfigError
+
+
+def test_fedavg_is_the_sample_weighted_average():
+    a = [np.array([[1.0, 2.0]], dtype=np.float32), np.array([10.0], dtype=np.float32)]
+    b = [np.array([[3.0, 6.0]], dtype=np.float32), np.array([-2.0], dtype=np.float32)]
+    out = fedavg([(a, 30), (b, 10)])
+    np.testing.assert_allclose(out[0], [[(30 * 1 + 10 * 3) / 40, (30 * 2 + 10 * 6) / 40]])  # [[1.5, 3.0]]
+    np.testing.assert_allclose(out[1], [(30 * 10 + 10 * -2) / 40])  # [7.0]
+    assert out[0].dtype == np.float32
+    with pytest.raises(ConfigError):
+        fedavg([])
+
+
+def _tiny(tmp_path, **kw):
+    return FedConfig(rounds=2, episodes_per_round=3, learning_starts=16, batch_size=8, out_dir=str(tmp_path),
+                     progress=False, **kw)
+
+
+def test_clients_keep_private_state_and_only_parameters_leave(tmp_path):
+    config = _tiny(tmp_path)
+    west, east = DQNClient(0, config), DQNClient(1, config)
+    assert all(e.start_rc[1] < 5 for e in west.env.episodes) and all(e.start_rc[1] >= 5 for e in east.env.episodes)
+    params = get_parameters(west.learner.q)
+    out, samples, metrics = west.fit(params)
+    assert [p.shape for p in out] == [p.shape for p in params]
+    assert samples == len(west.buffer) > 0 and west.episodes == 3 and len(east.buffer) == 0
+
+
+def test_tiny_federated_run_end_to_end(tmp_path):
+    summary = run(_tiny(tmp_path), command="python -m ground federated --rounds 2")
+    run_dir = tmp_path / "fedavg-inprocess-s2"
+    rounds = json.loads((run_dir / "rounds.json").read_text())
+    assert len(rounds) == 2 and len(rounds[0]["clients"]) == 2
+    assert (run_dir / "model.pt").exists() and (run_dir / "curves.png").exists()
+    assert 0.0 <= summary["final_eval"]["success_rate"] <= 1.0
+    again = run(_tiny(tmp_path / "again"))
+    np.testing.assert_array_equal(np.load(run_dir / "global_params.npy"),
+                                  np.load(tmp_path / "again" / "fedavg-inprocess-s2" / "global_params.npy"))
+
+
+def test_flower_engine_matches_in_process(tmp_path):
+    """Skips cleanly when the optional extra `flower` (flwr) is not installed."""
+    pytest.importorskip("flwr")
+    run(_tiny(tmp_path / "a"))
+    run(_tiny(tmp_path / "b", engine="flower"))
+    a = np.load(tmp_path / "a" / "fedavg-inprocess-s2" / "global_params.npy")
+    b = np.load(tmp_path / "b" / "fedavg-flower-s2" / "global_params.npy")
+    np.testing.assert_allclose(a, b, atol=1e-5)
