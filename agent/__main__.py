@@ -37,6 +37,9 @@ def _parser() -> argparse.ArgumentParser:
                         help="action when the ground's heartbeat is lost (default: %(default)s)")
     parser.add_argument("--failsafe-timeout-s", type=float, default=5.0,
                         help="wall-clock seconds without a ground heartbeat before the failsafe acts (default: %(default)s)")
+    parser.add_argument("--telemetry-hz", type=float, default=None,
+                        help="rate of every telemetry stream [Hz] (default: SYS_STATUS, BATTERY_STATUS, MISSION_CURRENT "
+                             "1 Hz; LOCAL_POSITION_NED, ATTITUDE 4 Hz); MAV_CMD_SET_MESSAGE_INTERVAL changes them live")
     parser.add_argument("--probe", action="store_true",
                         help="only check the bridge: answer ticks with zero wheel speeds and print the sensors")
     parser.add_argument("--ticks", type=int, default=20, help="with --probe: how many ticks to print (default: %(default)s)")
@@ -86,7 +89,10 @@ def _run(args, scenario) -> int:
     bridge = None if args.bridge == "none" else BridgeClient(args.bridge, args.id)
     started = time.monotonic()
     told_no_executor = False
-    with VehicleEndpoint(args.id, scenario, args.gcs, key, failsafe) as vehicle:
+    from models.fleet import DEFAULT_STREAMS_HZ
+
+    streams = {msg_id: args.telemetry_hz for msg_id in DEFAULT_STREAMS_HZ} if args.telemetry_hz else None
+    with VehicleEndpoint(args.id, scenario, args.gcs, key, failsafe, streams) as vehicle:
         start = scenario.robot(args.id).start
         vehicle.state.x_m, vehicle.state.y_m, vehicle.state.yaw_rad = start.x_m, start.y_m, start.yaw_rad
         print(f"agent {args.id}: fleet link to {args.gcs}{' signed, key ' + key.fingerprint() if key else ' UNSIGNED'}; "

@@ -92,6 +92,8 @@ class RobotStatus:
     text_chunks: dict = field(default_factory=dict, repr=False)
     heartbeats: int = 0
     messages: int = 0
+    packets_expected: int = 0  # from MAVLink sequence numbers: received + gaps
+    last_seq: int | None = None
     last_relay_s: float = -math.inf
     inbox: "queue.Queue" = field(default_factory=queue.Queue, repr=False)
 
@@ -195,6 +197,10 @@ class FleetLink:
                 self.on_event(source, f"discovered at {address[0]}:{address[1]}")
             status.messages += 1
             status.address = address
+            seq = message.get_seq()
+            gap = 1 if status.last_seq is None else (seq - status.last_seq) % 256
+            status.packets_expected += gap if 0 < gap < 200 else 1  # a big jump: a restart or a late duplicate
+            status.last_seq = seq
         if kind == "HEARTBEAT":
             status.last_seen_s = now
             status.heartbeats += 1
@@ -253,6 +259,11 @@ class FleetLink:
             return None  # more to come
         del status.text_chunks[message.id]
         return b"".join(chunks[i] for i in sorted(chunks)).decode("utf-8", "replace")
+
+    def link_loss(self, robot_id: int) -> float:
+        """Fraction of the robot's packets that never arrived, from MAVLink sequence gaps."""
+        status = self.status(robot_id)
+        return 1.0 - status.messages / status.packets_expected if status.packets_expected else 0.0
 
     # -- queries -------------------------------------------------------------------------
 

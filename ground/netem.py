@@ -67,7 +67,7 @@ class NetemProxy:
         self.impairment = impairment or Impairment()
         self.counters = ProxyCounters()
         self._rng = random.Random(seed)
-        self._listen = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._listen = self._socket()
         self._listen.bind(listen)
         self._listen.setblocking(False)
         self._upstreams: dict[tuple[str, int], socket.socket] = {}  # client address -> its socket to the server
@@ -83,6 +83,13 @@ class NetemProxy:
     @property
     def port(self) -> int:
         return self._listen.getsockname()[1]
+
+    @staticmethod
+    def _socket() -> socket.socket:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 * 1024 * 1024)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4 * 1024 * 1024)
+        return sock
 
     def _impair(self, direction: str, sock: socket.socket, data: bytes, address: tuple[str, int]) -> None:
         imp = self.impairment
@@ -134,7 +141,7 @@ class NetemProxy:
     def _upstream_for(self, client: tuple[str, int]) -> socket.socket:
         sock = self._upstreams.get(client)
         if sock is None:
-            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            sock = self._socket()
             sock.bind(("127.0.0.1", 0))
             sock.setblocking(False)
             self._upstreams[client] = sock

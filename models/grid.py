@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import heapq
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -38,6 +38,7 @@ class OccupancyGrid:
     occupied: np.ndarray  # bool [rows, cols]
     width_m: float
     height_m: float
+    _reachable: dict = field(default_factory=dict, repr=False)  # start cell -> bool mask (static map)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -133,6 +134,14 @@ class OccupancyGrid:
                     dist[n] = nd
                     heapq.heappush(heap, (nd, n))
         return dist.reshape(rows, cols)
+
+    def reachable(self, from_xy: tuple[float, float], to_xy: tuple[float, float]) -> bool:
+        """Whether ``to_xy`` can be reached from ``from_xy`` on the static map (cached per start cell)."""
+        start = self.cell_of(*from_xy)
+        mask = self._reachable.get(start)
+        if mask is None:
+            mask = self._reachable[start] = np.isfinite(self.distance_field(from_xy))
+        return bool(mask[self.cell_of(*to_xy)])
 
     def path(self, start_xy: tuple[float, float], goal_xy: tuple[float, float],
              field: np.ndarray | None = None) -> list[tuple[int, int]]:

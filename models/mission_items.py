@@ -123,7 +123,7 @@ def check_item(item: MissionItem, scenario: Scenario, robot_id: int) -> tuple[in
             blocker = next((o.id for o in scenario.obstacles if float(o.distance_to(item.x_m, item.y_m)) < 0.05), "the wall")
             return mavlink.MAV_MISSION_INVALID_PARAM5_X, f"({item.x_m:g}, {item.y_m:g}) m is inside or against {blocker}"
         start = scenario.robot(robot_id).start.xy
-        if not math.isfinite(grid.distance_field(start)[grid.cell_of(item.x_m, item.y_m)]):
+        if not grid.reachable(start, (item.x_m, item.y_m)):
             return mavlink.MAV_MISSION_INVALID_PARAM5_X, f"({item.x_m:g}, {item.y_m:g}) m cannot be reached from the robot's area"
     elif item.command == mavlink.MAV_CMD_DO_GRIPPER:
         if item.param2 not in (mavlink.GRIPPER_ACTION_GRAB, mavlink.GRIPPER_ACTION_RELEASE):

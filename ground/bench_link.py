@@ -1,0 +1,135 @@
+"""``python -m ground bench link``: the fleet link under load, clean and lossy.
+
+- **telemetry**: 32 agent processes (``python -m agent --bridge none``, signed) stream all
+  five telemetry messages at 10 Hz each to one ground for 60 s (``--quick``: 8 s);
+  loss from MAVLink sequence gaps at the ground (``telemetry_loss_32x10hz``), and the
+  ground process's CPU per robot (it relays positions to the other 31 as well).
+- **upload**: 100-item mission uploads to one agent, clean and through the netem proxy at
+  20 % loss each way; p50 / p99 latency.
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from ground.fleet_link import FleetLink
+from ground.netem import Impairment, NetemProxy
+from models.mission_items import MissionItem
+from models.signing import SigningKey
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _fleet_scenario(path: Path, robots: int) -> Path:
+    """An open 4 x 4 m arena with ``robots`` e-pucks on a grid (validated by the loader)."""
+    import yaml
+
+    from models.scenario import load_scenario
+
+    document = {
+        "name": f"link-bench-{robots}",
+        "arena": {"width_m": 4.0, "height_m": 4.0},
+        "chargers": [{"id": "pad", "pose": {"x_m": 0.2, "y_m": 0.2}, "power_w": 2.5}],
+        "robots": [{"id": i + 1, "start": {"x_m": 0.5 + 0.4 * (i % 8), "y_m": 0.6 + 0.4 * (i // 8)}, "home_charger": "pad"}
+                   for i in range(robots)],
+    }
+    path.write_text(yaml.safe_dump(document))
+    load_scenario(path)
+    return path
+
+
+def _agents(count: int, port: int, key_path: Path, hz: float | None, duration_s: float) -> list[subprocess.Popen]:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    scenario = _fleet_scenario(key_path.with_name(f"fleet{count}.yaml"), max(count, 1))
+    command = [sys.executable, "-m", "agent", "--scenario", str(scenario), "--bridge", "none", "--gcs",
+               f"udpout:127.0.0.1:{port}", "--key", str(key_path), "--failsafe", "off", "--duration-s", str(duration_s)]
+    if hz:
+        command += ["--telemetry-hz", str(hz)]
+    return [subprocess.Popen(command + ["--id", str(i + 1)], env=env, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL) for i in range(count)]
+
+
+def _stop(processes: list[subprocess.Popen]) -> None:
+    for proc in processes:
+        proc.terminate()
+    for proc in processes:
+        proc.wait(timeout=20)
+
+
+def _percentile(values: list[float], q: float) -> float:
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, int(round(q * (len(ordered) - 1))))]
+
+
+def _mission(n: int) -> list[MissionItem]:
+    return [MissionItem.waypoint(0.3 + 0.01 * (i % 100), 0.3, float(i % 3)) for i in range(n)]
+
+
+def run(quick: bool) -> dict[str, float]:
+    figures: dict[str, float] = {}
+    robots, hz = 32, 10.0
+    measure_s = 8.0 if quick else 60.0
+    with tempfile.TemporaryDirectory() as tmp:
+        key_path = Path(tmp) / "bench.key"
+        key = SigningKey.generate()
+        key.save(key_path)
+        key = SigningKey.load(key_path)
+        with FleetLink(key, host="127.0.0.1", port=0, lost_after_s=5.0) as ground:
+            agents = _agents(robots, ground.port, key_path, hz, measure_s + 120)
+            try:
+                ground.wait_for_robots(range(1, robots + 1), timeout_s=90)
+                time.sleep(1.0)
+                before = {rid: (ground.status(rid).messages, ground.status(rid).packets_expected) for rid in ground.robots}
+                cpu0, wall0 = time.process_time(), time.monotonic()
+                time.sleep(measure_s)
+                cpu, wall = time.process_time() - cpu0, time.monotonic() - wall0
+                received = sum(ground.status(r).messages - before[r][0] for r in before)
+                expected = sum(ground.status(r).packets_expected - before[r][1] for r in before)
+            finally:
+                _stop(agents)
+        figures["telemetry_loss_32x10hz"] = round(1.0 - received / expected, 5) if expected else 1.0
+        figures["telemetry_msgs_per_s"] = round(received / wall, 1)
+        figures["ground_cpu_share_per_robot"] = round(cpu / wall / robots, 5)
+        figures["relayed_per_s"] = round(ground.stats.relayed / max(wall, 1e-9), 1)
+        print(f"telemetry: {robots} agents x 5 streams x {hz:g} Hz for {measure_s:g} s: {received} of {expected} packets "
+              f"(loss {figures['telemetry_loss_32x10hz']:.3%}), ground CPU {cpu / wall:.1%} "
+              f"({figures['ground_cpu_share_per_robot']:.3%} per robot)", flush=True)
+
+        with FleetLink(key, host="127.0.0.1", port=0) as ground:
+            clean_ms, lossy_ms = [], []
+            agents = _agents(1, ground.port, key_path, None, 600)
+            try:
+                ground.wait_for_robots([1], timeout_s=60)
+                for _ in range(5 if quick else 30):
+                    start = time.perf_counter()
+                    ground.upload_mission(1, _mission(100))
+                    clean_ms.append((time.perf_counter() - start) * 1e3)
+            finally:
+                _stop(agents)
+            with NetemProxy(("127.0.0.1", ground.port), Impairment(drop=0.2), seed=11) as proxy:
+                direct = ground.status(1).address
+                agents = _agents(1, proxy.port, key_path, None, 900)
+                try:
+                    deadline = time.monotonic() + 60
+                    while ground.status(1).address == direct and time.monotonic() < deadline:
+                        time.sleep(0.05)  # the new agent process talks through the proxy
+                    for _ in range(1 if quick else 5):
+                        start = time.perf_counter()
+                        ground.upload_mission(1, _mission(100))
+                        lossy_ms.append((time.perf_counter() - start) * 1e3)
+                finally:
+                    _stop(agents)
+    figures["upload100_p50_ms"] = round(statistics.median(clean_ms), 1)
+    figures["upload100_p99_ms"] = round(_percentile(clean_ms, 0.99), 1)
+    figures["upload100_loss20_p50_ms"] = round(statistics.median(lossy_ms), 1)
+    figures["upload100_loss20_p99_ms"] = round(_percentile(lossy_ms, 0.99), 1)
+    print(f"upload of 100 items: clean p50 {figures['upload100_p50_ms']:.0f} ms, p99 {figures['upload100_p99_ms']:.0f} ms "
+          f"({len(clean_ms)} runs); 20 % loss p50 {figures['upload100_loss20_p50_ms']:.0f} ms, "
+          f"p99 {figures['upload100_loss20_p99_ms']:.0f} ms ({len(lossy_ms)} runs)", flush=True)
+    return figures
