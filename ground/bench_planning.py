@@ -51,7 +51,7 @@ def sample_efficiency(quick: bool, out_dir: Path) -> dict[str, float]:
     from ground.train_dqn import Config, train
 
     seeds = [1] if quick else [1, 2, 3, 4, 5]
-    budget = 6_000 if quick else 60_000
+    budget = 15_000 if quick else 60_000
     threshold = 0.8 if quick else 0.9
     env_kwargs = '{"movers": [0, 0], "rows": [10, 16], "cols": [10, 16]}'
     results: dict[str, list] = {"pdqn": [], "dqn": []}
@@ -60,7 +60,7 @@ def sample_efficiency(quick: bool, out_dir: Path) -> dict[str, float]:
         for seed in seeds:
             config = Config(env_id="epuck/GridGeneral-v0", env_kwargs=env_kwargs, seed=seed, total_timesteps=budget,
                             num_envs=16, hidden="128,128", gamma=0.95, learning_starts=1000,
-                            eval_every=1_000 if quick else 2_500, eval_episodes=50 if quick else 100,
+                            eval_every=2_500, eval_episodes=50 if quick else 100,
                             success_threshold=threshold, stop_at_threshold=True, prioritized=algo == "pdqn",
                             double=algo == "pdqn", out_dir=str(out_dir), run_name=f"{algo}-s{seed}", progress=False,
                             plots=False)

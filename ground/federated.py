@@ -30,14 +30,22 @@ is tested after every round from every free cell of the whole greenhouse.
 
 The Flower engine (``flwr``, optional extra ``flower``) wraps the very same
 ``DQNClient`` in a ``NumPyClient`` and runs Flower's FedAvg strategy in its offline
-simulation. A client's private state is kept between rounds in a per-process store keyed
-by its id (Flower's simulation creates client objects afresh every round), so with the
-same seeds both engines give the same global model within floating-point tolerance.
+simulation. Flower creates client objects afresh every round, so a client's private state
+(buffer, networks, optimiser, generators, env) is pickled into the node's
+``context.state`` after each round and restored before the next -- it stays on the
+node, as in a real deployment. With the same seeds both engines give the same global
+model within floating-point tolerance (Flower's FedAvg sums in float32, ours in float64).
+
+On separate machines (Flower's deployment engine): run ``flower-superlink`` on the
+server, one ``flower-supernode --superlink SERVER:9092 --node-config "partition-id=K"``
+per robot or client machine, and start the app built from ``server_fn`` / ``client_fn``
+of ``run_flower`` with ``flwr run``; see the README.
 """
 
 from __future__ import annotations
 
 import json
+import pickle
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -226,7 +234,7 @@ def run_inprocess(config: FedConfig, on_round: Any = None) -> list[np.ndarray]:
     return params
 
 
-_FLOWER_CLIENTS: dict[int, DQNClient] = {}  # per-process store of the clients' private state
+STATE_KEY = "epuck-dqn-client"  # where a Flower node keeps its client's pickled private state
 
 
 def run_flower(config: FedConfig, on_round: Any = None) -> list[np.ndarray]:
@@ -234,7 +242,7 @@ def run_flower(config: FedConfig, on_round: Any = None) -> list[np.ndarray]:
     try:
         import flwr  # noqa: F401
         from flwr.client import ClientApp, NumPyClient
-        from flwr.common import Context, ndarrays_to_parameters, parameters_to_ndarrays
+        from flwr.common import ConfigRecord, Context, ndarrays_to_parameters, parameters_to_ndarrays
         from flwr.server import ServerApp, ServerAppComponents, ServerConfig
         from flwr.server.strategy import FedAvg
         from flwr.simulation import run_simulation
@@ -242,17 +250,21 @@ def run_flower(config: FedConfig, on_round: Any = None) -> list[np.ndarray]:
         raise ConfigError(f"the flower engine needs flwr: pip install 'epuck-fleet[flower]' ({error})") from None
 
     class FlowerDQNClient(NumPyClient):
-        def __init__(self, cid: int) -> None:
-            if cid not in _FLOWER_CLIENTS:
-                _FLOWER_CLIENTS[cid] = DQNClient(cid, config)
-            self.client = _FLOWER_CLIENTS[cid]
+        """Flower's view of a ``DQNClient``; its private state lives in the node's ``context.state``."""
+
+        def __init__(self, context: Context) -> None:
+            self.node_context = context
+            cid = int(context.node_config["partition-id"])
+            stored = context.state[STATE_KEY] if STATE_KEY in context.state else None
+            self.client = pickle.loads(stored["pickle"]) if stored else DQNClient(cid, config)
 
         def fit(self, parameters, fl_config):
             params, samples, metrics = self.client.fit([np.asarray(p) for p in parameters])
-            return params, samples, {**metrics, "cid": self.client.cid}
+            self.node_context.state[STATE_KEY] = ConfigRecord({"pickle": pickle.dumps(self.client)})
+            return params, samples, metrics
 
     def client_fn(context: Context):
-        return FlowerDQNClient(int(context.node_config["partition-id"])).to_client()
+        return FlowerDQNClient(context).to_client()
 
     history: dict[str, Any] = {"params": initial_parameters(config)}
 
@@ -274,7 +286,6 @@ def run_flower(config: FedConfig, on_round: Any = None) -> list[np.ndarray]:
                                    initial_parameters=ndarrays_to_parameters(history["params"]))
         return ServerAppComponents(strategy=strategy, config=ServerConfig(num_rounds=config.rounds))
 
-    _FLOWER_CLIENTS.clear()
     run_simulation(server_app=ServerApp(server_fn=server_fn), client_app=ClientApp(client_fn=client_fn),
                    num_supernodes=config.clients, backend_config={"client_resources": {"num_cpus": 1}, "init_args": {"num_cpus": 1}})
     return history["params"]

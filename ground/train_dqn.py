@@ -231,7 +231,6 @@ class Learner:
 
         from models.networks import QNetwork
 
-        self.torch = torch
         self.q = QNetwork(obs_dim, n_actions, hidden)
         self.target = QNetwork(obs_dim, n_actions, hidden)
         self.target.load_state_dict(self.q.state_dict())
@@ -242,7 +241,8 @@ class Learner:
         self.updates = 0
 
     def act(self, obs: np.ndarray, epsilon: float, rng: np.random.Generator) -> np.ndarray:
-        torch = self.torch
+        import torch
+
         with torch.no_grad():
             greedy = self.q(torch.as_tensor(obs, dtype=torch.float32)).argmax(dim=1).numpy()
         explore = rng.random(len(obs)) < epsilon
@@ -250,7 +250,8 @@ class Learner:
 
     def update(self, batch: dict[str, np.ndarray]) -> tuple[float, np.ndarray]:
         """One gradient step on a batch; returns (loss, TD errors for the priorities)."""
-        torch = self.torch
+        import torch
+
         obs = torch.as_tensor(batch["obs"])
         next_obs = torch.as_tensor(batch["next_obs"])
         actions = torch.as_tensor(batch["actions"])
