@@ -5,9 +5,10 @@ station, and is a MAVLink vehicle on the fleet link: heartbeat, telemetry, missi
 command services, signing, link-loss failsafe (``agent.vehicle``). Pose and battery come
 from the bridge every tick and go out as telemetry.
 
-Mission *execution* (planning, avoidance, battery manager, MCAP log) is the navigation
-issue's work and is not in this build: an accepted mission is stored, reported and can be
-started, but the robot holds its position, and the agent says so in a ``STATUSTEXT``.
+With a bridge it executes missions (``agent.core``: the state machine, PDQN planning with
+an A* fallback, IR avoidance, the battery manager) and logs everything to MCAP
+(``agent.telemetry_log``). With ``--bridge none`` it is the fleet-link endpoint alone,
+holding its start pose (useful to try a GCS against it).
 """
 
 from __future__ import annotations
@@ -37,6 +38,16 @@ def _parser() -> argparse.ArgumentParser:
                         help="action when the ground's heartbeat is lost (default: %(default)s)")
     parser.add_argument("--failsafe-timeout-s", type=float, default=5.0,
                         help="wall-clock seconds without a ground heartbeat before the failsafe acts (default: %(default)s)")
+    parser.add_argument("--models", default=None,
+                        help="folder with pdqn_general.onnx and its card (default: the models shipped in models/onnx)")
+    parser.add_argument("--planner", choices=["pdqn", "astar"], default="pdqn",
+                        help="leg planner: the learned PDQN (A* only as its fallback) or A* alone (default: %(default)s)")
+    parser.add_argument("--log", default=None,
+                        help="MCAP log file (default: runs/agent-ID-TIME.mcap; 'none' to log nothing)")
+    parser.add_argument("--charge-target", type=float, default=0.8,
+                        help="state of charge to charge up to, 0..1 (default: %(default)s, spares the battery)")
+    parser.add_argument("--reserve", type=float, default=0.10,
+                        help="never plan to arrive at a charger with less than this state of charge (default: %(default)s)")
     parser.add_argument("--telemetry-hz", type=float, default=None,
                         help="rate of every telemetry stream [Hz] (default: SYS_STATUS, BATTERY_STATUS, MISSION_CURRENT "
                              "1 Hz; LOCAL_POSITION_NED, ATTITUDE 4 Hz); MAV_CMD_SET_MESSAGE_INTERVAL changes them live")
@@ -70,7 +81,6 @@ def _probe(args, scenario) -> int:
 
 def _run(args, scenario) -> int:
     from agent.vehicle import FailsafeConfig, VehicleEndpoint
-    from models.bridge import BridgeClient
     from models.mavlink_io import mavlink
     from models.signing import SigningKey
 
@@ -86,46 +96,38 @@ def _run(args, scenario) -> int:
         key = SigningKey.load(args.key)
     failsafe = FailsafeConfig(enabled=args.failsafe != "off", timeout_s=args.failsafe_timeout_s,
                               action=args.failsafe if args.failsafe != "off" else "hold")
-    bridge = None if args.bridge == "none" else BridgeClient(args.bridge, args.id)
-    started = time.monotonic()
-    told_no_executor = False
     from models.fleet import DEFAULT_STREAMS_HZ
 
     streams = {msg_id: args.telemetry_hz for msg_id in DEFAULT_STREAMS_HZ} if args.telemetry_hz else None
+    if args.bridge != "none":
+        from pathlib import Path
+
+        from agent.battery import BatteryConfig
+        from agent.runner import run_agent
+
+        log = None if args.log == "none" else Path(args.log or f"runs/agent-{args.id}-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
+        print(f"agent {args.id}: bridge {args.bridge}, fleet link {args.gcs}"
+              f"{' signed, key ' + key.fingerprint() if key else ' UNSIGNED'}, log {log}", file=sys.stderr, flush=True)
+        return run_agent(args.id, scenario, args.bridge, args.gcs, key, failsafe, log, args.models, args.planner,
+                         BatteryConfig(reserve_frac=args.reserve, target_frac=args.charge_target), streams,
+                         args.duration_s)
+    started = time.monotonic()
+    told_no_bridge = False
     with VehicleEndpoint(args.id, scenario, args.gcs, key, failsafe, streams) as vehicle:
         start = scenario.robot(args.id).start
         vehicle.state.x_m, vehicle.state.y_m, vehicle.state.yaw_rad = start.x_m, start.y_m, start.yaw_rad
         print(f"agent {args.id}: fleet link to {args.gcs}{' signed, key ' + key.fingerprint() if key else ' UNSIGNED'}; "
-              f"bridge {args.bridge}", file=sys.stderr, flush=True)
+              f"no bridge: holding the start pose", file=sys.stderr, flush=True)
         try:
             while args.duration_s is None or time.monotonic() - started < args.duration_s:
-                if bridge is not None:
-                    frame = bridge.recv_frame(0.02)
-                    if frame is not None:
-                        s = vehicle.state
-                        s.time_boot_ms = frame.time_usec // 1000
-                        s.x_m, s.y_m, s.yaw_rad = frame.x_m, frame.y_m, frame.yaw_rad
-                        s.vx_mps = frame.forward_mps * math.cos(frame.yaw_rad)
-                        s.vy_mps = frame.forward_mps * math.sin(frame.yaw_rad)
-                        s.yaw_rate_radps = frame.yaw_rate_radps
-                        b = frame.battery
-                        s.voltage_v, s.current_a, s.remaining_frac = b.voltage_v, b.current_a, b.remaining_frac
-                        s.energy_consumed_j, s.charge_state = b.energy_consumed_j, b.charge_state
-                        bridge.send_wheels(frame.time_usec, 0.0, 0.0)
-                    vehicle.poll(0.0)
-                else:
-                    vehicle.state.time_boot_ms = int((time.monotonic() - started) * 1000)
-                    vehicle.poll(0.02)
-                if any(r[0] == "mission_start" for r in vehicle.requests) and not told_no_executor:
-                    told_no_executor = True
-                    vehicle.statustext(mavlink.MAV_SEVERITY_WARNING,
-                                       "mission executor not built yet: holding position")
+                vehicle.state.time_boot_ms = int((time.monotonic() - started) * 1000)
+                vehicle.poll(0.02)
+                if any(r[0] == "mission_start" for r in vehicle.requests) and not told_no_bridge:
+                    told_no_bridge = True
+                    vehicle.statustext(mavlink.MAV_SEVERITY_WARNING, "no bridge (--bridge none): holding position")
                 vehicle.requests.clear()
         except KeyboardInterrupt:
             pass
-        finally:
-            if bridge is not None:
-                bridge.close()
     return 0
 
 

@@ -126,12 +126,16 @@ class VehicleEndpoint:
         self._statustext_id = 0
         self._rejections_reported = 0
         self._next_rejection_report_s = 0.0
+        self.arm_blocker: str | None = None  # why arming is refused (e.g. a model failed its card check)
+        self.log_hook = None  # called as log_hook("tx" | "rx", message) for every MAVLink message
         self._closed = False
 
     # -- sending ----------------------------------------------------------------------
 
     def _send(self, message) -> None:
         self.counters.sent += 1
+        if self.log_hook is not None:
+            self.log_hook("tx", message)
         self.endpoint.send(self.codec.pack(message), self._gcs_address)
 
     def statustext(self, severity: int, text: str) -> None:
@@ -211,6 +215,8 @@ class VehicleEndpoint:
         for data, address in self.endpoint.recv_all():
             for message in self.codec.parse(data):
                 self.counters.received += 1
+                if self.log_hook is not None:
+                    self.log_hook("rx", message)
                 self._handle(message, address, now)
         self._periodic(now)
 
@@ -267,6 +273,9 @@ class VehicleEndpoint:
         s = self.state
         if c == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             if m.param1 == 1:
+                if self.arm_blocker:
+                    self.statustext(mavlink.MAV_SEVERITY_CRITICAL, f"arm refused: {self.arm_blocker}")
+                    return mavlink.MAV_RESULT_DENIED
                 if s.mode == AgentMode.DEPLETED:
                     self.statustext(mavlink.MAV_SEVERITY_WARNING, "arm refused: battery depleted")
                     return mavlink.MAV_RESULT_DENIED

@@ -20,6 +20,7 @@ import numpy as np
 
 from models.constants import EPUCK
 from models.frames import wrap_angle
+from models.kinematics import wheel_speeds
 from models.scenario import Scenario, Task
 
 LOOKAHEAD_CELLS = 3
@@ -43,17 +44,6 @@ class DriverOutput:
     right_radps: float
     gripper: bool | None = None  # True grab, False release, None nothing
     done: bool = False
-
-
-def wheel_speeds(v_mps: float, w_radps: float) -> tuple[float, float]:
-    """Differential drive: body speeds to wheel speeds [rad/s], scaled into the limits."""
-    r, half = EPUCK.wheel_radius_m, EPUCK.axle_length_m / 2
-    left, right = (v_mps - w_radps * half) / r, (v_mps + w_radps * half) / r
-    biggest = max(abs(left), abs(right))
-    if biggest > EPUCK.max_wheel_speed_radps:
-        scale = EPUCK.max_wheel_speed_radps / biggest
-        left, right = left * scale, right * scale
-    return left, right
 
 
 def assign_round_robin(scenario: Scenario) -> dict[int, list[Task]]:

@@ -1,0 +1,385 @@
+"""The agent's brain: the mission state machine, run once per bridge tick.
+
+| state (``AgentMode``) | does | leaves for |
+| --- | --- | --- |
+| BOOT | loads the scenario and models, opens the links | IDLE |
+| IDLE (disarmed) | wheels stopped | READY (armed) |
+| READY (armed) | holds, waiting for ``MISSION_START`` | NAVIGATING (start), RETURNING (RTL) |
+| NAVIGATING to item k | plans and follows the leg to item k's point; checks the battery every tick | SERVICING (arrived), RETURNING (battery low), FAILSAFE_HOLD |
+| SERVICING item k | holds the service time, or runs the gripper and waits for its ACK | NAVIGATING (item k+1), READY (mission done), DOCKING (top-up next to a free charger) |
+| RETURNING to charge | leg to the charger (the mission's next assigned one, else home); waits at a standoff while the pad is taken | DOCKING |
+| DOCKING | fine approach onto the pad | CHARGING |
+| CHARGING | stopped on the pad until the charge reaches the target | RESUMING (a mission was interrupted), NAVIGATING (the item was a charge stop), READY |
+| RESUMING | leg back to the interrupted item | NAVIGATING |
+| FAILSAFE_HOLD | link lost (action hold) or commanded: wheels stopped | the state before, when the link is back |
+| DEPLETED | battery flat: nothing moves | (never) |
+
+Every transition goes out as ``STATUSTEXT`` and in the heartbeat's ``custom_mode``
+(``VehicleEndpoint.set_mode``) and into the MCAP log. ``MISSION_ITEM_REACHED`` is sent
+when an item is *done* (after its service time or its gripper ACK) and ``MISSION_CURRENT``
+then names the next one.
+
+Avoidance (the first paper's fig. 8): sense (IR every tick; neighbours from the ground),
+decide whether a detection is on the route, plan an avoidance move (replan around the
+detected cells; if no way round exists, wait for the obstacle to pass), execute, resume.
+An emergency stop holds the wheels while a front IR reads closer than the stop distance.
+Between two robots the one with the higher id yields when the other is close ahead.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+from models.fleet import AgentMode
+from models.mavlink_io import mavlink
+from models.mission_items import MAV_CMD_DOCK_AND_CHARGE, MissionItem
+from models.scenario import Scenario
+
+from agent.battery import BatteryConfig, BatteryManager
+from agent.navigator import Navigator
+from agent.perception import ObstacleMemory
+from agent.vehicle import VehicleEndpoint
+
+DOCK_TOLERANCE_M = 0.012
+STANDOFF_M = 0.16
+YIELD_DISTANCE_M = 0.22
+NEIGHBOUR_RADIUS_M = 0.6
+GRIPPER_WAIT_S = 1.0
+CHARGE_WAIT_S = 2.0
+REPLAN_PERIOD_S = 0.5
+
+
+@dataclass
+class AgentCounters:
+    ticks: int = 0
+    emergency_stops: int = 0
+    detections: int = 0
+    yields: int = 0
+    charges: int = 0
+    topups: int = 0
+    battery_returns: int = 0
+
+
+class AgentCore:
+    def __init__(self, scenario: Scenario, robot_id: int, vehicle: VehicleEndpoint, learned_planner=None,
+                 battery: BatteryConfig | None = None, log=None) -> None:
+        self.scenario = scenario
+        self.robot = scenario.robot(robot_id)
+        self.vehicle = vehicle
+        self.log = log
+        self.nav = Navigator(scenario.grid, learned_planner)
+        self.nav.on_event = self._event
+        self.memory = ObstacleMemory(scenario.grid, scenario.obstacles, (scenario.arena.width_m, scenario.arena.height_m))
+        self.battery = BatteryManager(scenario.grid, self.robot.battery_wh * 3600.0, battery)
+        self.counters = AgentCounters()
+        self.now_s = 0.0
+        self.pose = (self.robot.start.x_m, self.robot.start.y_m, self.robot.start.yaw_rad)
+        self._phase_started_s = 0.0
+        self._charger: int | None = None  # index of the charger being used
+        self._charge_target = self.battery.config.target_frac
+        self._resume_item: int | None = None
+        self._after_charge: str = "ready"  # "resume", "next", "ready", "hold"
+        self._gripper_sent: bool = False
+        self._gripper_result: int | None = None
+        self._last_replan_s = -math.inf
+        self._was_emergency = False
+        self._last_xy = self.pose[:2]
+        self._last_energy_j = math.nan
+        self.vehicle.mission.on_new_mission = self._new_mission
+
+    # -- helpers --------------------------------------------------------------------------
+
+    def _event(self, text: str, level: int = 2) -> None:
+        if self.log is not None:
+            self.log.log(level, text)
+
+    def _say(self, severity: int, text: str) -> None:
+        self.vehicle.statustext(severity, text)
+        self._event(text, 3 if severity <= mavlink.MAV_SEVERITY_WARNING else 2)
+
+    def _set_mode(self, mode: AgentMode, why: str = "") -> None:
+        if mode != self.vehicle.state.mode:
+            self._event(f"state {self.vehicle.state.mode.label} -> {mode.label}{': ' + why if why else ''}")
+        self.vehicle.set_mode(mode, why)
+        self._phase_started_s = self.now_s
+
+    @property
+    def mode(self) -> AgentMode:
+        return self.vehicle.state.mode
+
+    def _new_mission(self) -> None:
+        if self.mode in (AgentMode.NAVIGATING, AgentMode.SERVICING, AgentMode.RESUMING):
+            self.nav.leg = None
+            self._set_mode(AgentMode.READY if self.vehicle.state.armed else AgentMode.IDLE, "new mission loaded")
+
+    def _items(self) -> list[MissionItem]:
+        return self.vehicle.mission.items
+
+    def _charger_xy(self, index: int) -> tuple[float, float]:
+        return self.scenario.chargers[index].pose.xy
+
+    def _home_index(self) -> int:
+        return [c.id for c in self.scenario.chargers].index(self.robot.home_charger)
+
+    def _charger_for_return(self) -> int:
+        """The mission's next assigned charger, else the home charger."""
+        for item in self._items()[self.vehicle.mission.current:]:
+            if item.command == MAV_CMD_DOCK_AND_CHARGE:
+                return int(item.param1)
+        return self._home_index()
+
+    def _pad_taken(self, index: int) -> bool:
+        charger = self.scenario.chargers[index]
+        return any(math.dist((n.x_m, n.y_m), charger.pose.xy) <= charger.pad_radius_m + 0.02
+                   for n in self.vehicle.neighbours.values() if self.now_wall - n.seen_s < 2.0)
+
+    # -- the tick -------------------------------------------------------------------------
+
+    def tick(self, frame, now_wall: float | None = None) -> tuple[float, float, bool | None]:
+        """Decide this tick: (left, right wheel speeds [rad/s], gripper action or None)."""
+        self.now_wall = time.monotonic() if now_wall is None else now_wall
+        self.counters.ticks += 1
+        self.now_s = frame.time_usec / 1e6
+        s = self.vehicle.state
+        s.time_boot_ms = frame.time_usec // 1000
+        x, y, yaw = frame.x_m, frame.y_m, frame.yaw_rad
+        self.pose = (x, y, yaw)
+        s.x_m, s.y_m, s.yaw_rad = x, y, yaw
+        s.vx_mps, s.vy_mps = frame.forward_mps * math.cos(yaw), frame.forward_mps * math.sin(yaw)
+        s.yaw_rate_radps = frame.yaw_rate_radps
+        b = frame.battery
+        s.voltage_v, s.current_a, s.remaining_frac = b.voltage_v, b.current_a, b.remaining_frac
+        s.energy_consumed_j, s.charge_state = b.energy_consumed_j, b.charge_state
+        self.battery.update(b.voltage_v)
+        energy = self.battery.energy_j
+        moved = math.dist((x, y), self._last_xy)
+        if math.isfinite(self._last_energy_j) and not b.charging and moved > 0:
+            self.battery.observe(moved, max(self._last_energy_j - energy, 0.0))
+        self._last_xy, self._last_energy_j = (x, y), energy
+        for ack_command, ack_result in frame.acks:
+            if ack_command == mavlink.MAV_CMD_DO_GRIPPER:
+                self._gripper_result = ack_result
+
+        found = self.memory.sense_ir(x, y, yaw, frame.ir_m, self.now_s)
+        if found:
+            self.counters.detections += len(found)
+        for n in self.vehicle.neighbours.values():
+            if self.now_wall - n.seen_s < 1.5 and math.dist((n.x_m, n.y_m), (x, y)) < NEIGHBOUR_RADIUS_M:
+                self.memory.sense_neighbour(n.x_m, n.y_m, self.now_s)
+        if self.log is not None:
+            self.log.now_ns = frame.time_usec * 1000
+            self.log.pose(x, y, yaw)
+            if frame.jpeg:
+                self.log.camera(frame.jpeg, self.now_s)
+
+        self._requests()
+        if b.charge_state == mavlink.MAV_BATTERY_CHARGE_STATE_FAILED or (self.battery.soc_frac <= 0.002 and not b.charging):
+            if self.mode != AgentMode.DEPLETED:
+                self._say(mavlink.MAV_SEVERITY_EMERGENCY, "battery depleted: stopping")
+                self._set_mode(AgentMode.DEPLETED, "battery flat")
+            return 0.0, 0.0, None
+        left, right, grip = self._step(x, y, yaw)
+        if self.memory.emergency and (left + right) > 0:
+            if not self._was_emergency:
+                self.counters.emergency_stops += 1
+                self._event("emergency stop: obstacle closer than the stop distance", 3)
+            self._was_emergency = True
+            return 0.0, 0.0, grip
+        if self._was_emergency and not self.memory.emergency:
+            self._event("emergency stop cleared: resuming")
+        self._was_emergency = False
+        return left, right, grip
+
+    def _requests(self) -> None:
+        for name, value in self.vehicle.requests:
+            if name == "mission_start":
+                self.nav.leg = None
+                self._resume_item = None
+            elif name == "rtl":
+                self._go_charge(self._home_index(), self.battery.config.target_frac, after="ready", why="return commanded")
+            elif name == "disarm":
+                self.nav.leg = None
+            elif name == "failsafe" and value == 1.0:  # return
+                self._go_charge(self._home_index(), self.battery.config.target_frac, after="hold", why="link lost")
+            elif name == "set_mode":
+                self.nav.leg = None
+        self.vehicle.requests.clear()
+
+    def _go_charge(self, index: int, target: float, after: str, why: str) -> None:
+        self._charger = index
+        self._charge_target = target
+        self._after_charge = after
+        self.nav.leg = None
+        self._set_mode(AgentMode.RETURNING, f"{why}: to charger {self.scenario.chargers[index].id}")
+
+    def _blocked(self):
+        return self.memory.blocked(self.now_s, clear_around=self.pose[:2])
+
+    def _drive_leg(self, goal, tolerance: float = 0.025) -> tuple[float, float, bool]:
+        x, y, yaw = self.pose
+        blocked = self._blocked()
+        if self.nav.leg is None or self.nav.leg.goal != goal:
+            self.nav.start_leg((x, y), goal, blocked, self.now_s, tolerance)
+            self._event(f"leg to ({goal[0]:.2f}, {goal[1]:.2f}) planned by {self.nav.leg.planner}")
+        if self._yield(x, y, yaw):
+            return 0.0, 0.0, False
+        left, right, arrived = self.nav.follow(x, y, yaw, self.now_s, blocked)
+        return left, right, arrived
+
+    def _yield(self, x: float, y: float, yaw: float) -> bool:
+        """The higher id waits while a lower-id neighbour is close ahead."""
+        for n in self.vehicle.neighbours.values():
+            if n.system_id > self.robot.id or self.now_wall - n.seen_s > 1.5:
+                continue
+            dx, dy = n.x_m - x, n.y_m - y
+            if math.hypot(dx, dy) < YIELD_DISTANCE_M and dx * math.cos(yaw) + dy * math.sin(yaw) > 0:
+                if self.now_s - self._phase_started_s < 8.0:
+                    self.counters.yields += 1
+                    return True
+        return False
+
+    def _step(self, x: float, y: float, yaw: float) -> tuple[float, float, bool | None]:
+        mode = self.mode
+        mission = self.vehicle.mission
+        items = self._items()
+        if mode in (AgentMode.BOOT, AgentMode.IDLE, AgentMode.READY, AgentMode.FAILSAFE_HOLD, AgentMode.DEPLETED):
+            return 0.0, 0.0, None
+        if mode == AgentMode.NAVIGATING:
+            if mission.current >= len(items):
+                self._say(mavlink.MAV_SEVERITY_INFO, f"mission {mission.mission_id} complete")
+                self._set_mode(AgentMode.READY, "mission complete")
+                return 0.0, 0.0, None
+            item = items[mission.current]
+            if item.command == mavlink.MAV_CMD_NAV_WAYPOINT:
+                if self._battery_low(mission.current):
+                    return 0.0, 0.0, None
+                left, right, arrived = self._drive_leg((item.x_m, item.y_m))
+                if arrived:
+                    self._set_mode(AgentMode.SERVICING, f"item {mission.current} reached")
+                return left, right, None
+            if item.command == mavlink.MAV_CMD_DO_GRIPPER:
+                self._gripper_sent = False
+                self._set_mode(AgentMode.SERVICING, f"item {mission.current}: gripper")
+                return 0.0, 0.0, None
+            if item.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+                self._go_charge(self._home_index(), self.battery.config.target_frac, after="next", why=f"item {mission.current}")
+                return 0.0, 0.0, None
+            if item.command == MAV_CMD_DOCK_AND_CHARGE:
+                self._go_charge(int(item.param1), item.param2 / 100.0, after="next", why=f"item {mission.current}")
+                return 0.0, 0.0, None
+        if mode == AgentMode.SERVICING:
+            item = items[mission.current] if mission.current < len(items) else None
+            if item is None:
+                self._set_mode(AgentMode.READY, "mission complete")
+                return 0.0, 0.0, None
+            if item.command == mavlink.MAV_CMD_DO_GRIPPER:
+                if not self._gripper_sent:
+                    self._gripper_sent = True
+                    self._gripper_result = None
+                    self._phase_started_s = self.now_s
+                    return 0.0, 0.0, item.param2 == mavlink.GRIPPER_ACTION_GRAB
+                if self._gripper_result is None and self.now_s - self._phase_started_s < GRIPPER_WAIT_S:
+                    return 0.0, 0.0, None
+                if self._gripper_result != mavlink.MAV_RESULT_ACCEPTED:
+                    self._say(mavlink.MAV_SEVERITY_WARNING, f"item {mission.current}: gripper "
+                              f"{'failed' if self._gripper_result is not None else 'gave no answer'}")
+                self._finish_item()
+                return 0.0, 0.0, None
+            if self.now_s - self._phase_started_s >= item.param1:
+                self._finish_item()
+                self._maybe_topup()
+            return 0.0, 0.0, None
+        if mode in (AgentMode.RETURNING, AgentMode.DOCKING):
+            index = self._charger if self._charger is not None else self._home_index()
+            pad = self._charger_xy(index)
+            if mode == AgentMode.RETURNING:
+                taken = self._pad_taken(index)
+                if taken and math.dist((x, y), pad) < STANDOFF_M + 0.03:
+                    return 0.0, 0.0, None  # wait our turn at the standoff
+                left, right, arrived = self._drive_leg(pad, tolerance=STANDOFF_M if taken else 0.03)
+                if arrived and not taken:
+                    self._set_mode(AgentMode.DOCKING, f"at charger {self.scenario.chargers[index].id}")
+                return left, right, None
+            if math.dist((x, y), pad) > DOCK_TOLERANCE_M:
+                from models.kinematics import steer_to
+
+                left, right = steer_to(x, y, yaw, *pad, speed_frac=0.3, slow_within_m=0.03)
+                return left, right, None
+            self.counters.charges += 1
+            self._set_mode(AgentMode.CHARGING, f"docked, charging to {self._charge_target:.0%}")
+            return 0.0, 0.0, None
+        if mode == AgentMode.CHARGING:
+            charging = self.vehicle.state.charge_state == mavlink.MAV_BATTERY_CHARGE_STATE_CHARGING
+            if self.battery.soc_frac >= self._charge_target - 1e-3 or (
+                    not charging and self.now_s - self._phase_started_s > CHARGE_WAIT_S and self.battery.soc_frac > 0.98):
+                self._done_charging()
+            elif not charging and self.now_s - self._phase_started_s > CHARGE_WAIT_S * 3:
+                self._say(mavlink.MAV_SEVERITY_WARNING, "not charging on the pad: backing off to wait")
+                self.nav.leg = None
+                self._set_mode(AgentMode.RETURNING, "pad busy")
+            return 0.0, 0.0, None
+        if mode == AgentMode.RESUMING:
+            target = self._resume_item
+            if target is None or target >= len(items):
+                self._set_mode(AgentMode.NAVIGATING, "resume")
+                return 0.0, 0.0, None
+            self._set_mode(AgentMode.NAVIGATING, f"resuming at item {target}")
+            return 0.0, 0.0, None
+        return 0.0, 0.0, None
+
+    def _finish_item(self) -> None:
+        mission = self.vehicle.mission
+        mission.item_reached(mission.current)
+        self._set_mode(AgentMode.NAVIGATING, f"item {mission.current - 1} done")
+
+    def _done_charging(self) -> None:
+        mission = self.vehicle.mission
+        after = self._after_charge
+        self._event(f"charged to {self.battery.soc_frac:.0%}")
+        if after == "next":
+            mission.item_reached(mission.current)
+            self._set_mode(AgentMode.NAVIGATING, "charge stop done")
+        elif after == "resume":
+            self._set_mode(AgentMode.RESUMING, f"back to item {self._resume_item}")
+        elif after == "hold":
+            self._set_mode(AgentMode.FAILSAFE_HOLD, "charged; holding until the link is back")
+        else:
+            self._set_mode(AgentMode.READY, "charged")
+        self._charger = None
+
+    def _remaining(self, from_item: int) -> tuple[list[tuple[float, float]], float]:
+        points, service = [], 0.0
+        for item in self._items()[from_item:]:
+            if item.command == mavlink.MAV_CMD_NAV_WAYPOINT:
+                points.append((item.x_m, item.y_m))
+                service += item.param1
+            elif item.command in (MAV_CMD_DOCK_AND_CHARGE, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH):
+                break  # a charge stop ahead: only the way to it has to be covered
+        return points, service
+
+    def _battery_low(self, item_index: int) -> bool:
+        points, service = self._remaining(item_index)
+        index = self._charger_for_return()
+        needed = self.battery.needed_j(self.pose[:2], points, service, self._charger_xy(index))
+        if not self.battery.must_charge(needed):
+            return False
+        self.counters.battery_returns += 1
+        self._resume_item = item_index
+        self._say(mavlink.MAV_SEVERITY_WARNING, f"battery {self.battery.soc_frac:.0%}: {needed:.0f} J needed to finish; "
+                  f"charging first")
+        self._go_charge(index, self.battery.config.target_frac, after="resume", why="battery low")
+        return True
+
+    def _maybe_topup(self) -> None:
+        config = self.battery.config
+        if self.battery.soc_frac >= config.topup_below_frac:
+            return
+        x, y, _ = self.pose
+        for index, charger in enumerate(self.scenario.chargers):
+            if math.dist((x, y), charger.pose.xy) <= config.topup_within_m and not self._pad_taken(index):
+                self.counters.topups += 1
+                self._resume_item = self.vehicle.mission.current
+                self._go_charge(index, config.target_frac, after="resume", why="top-up next to a free charger")
+                return

@@ -1,0 +1,79 @@
+"""The agent process's loop: bridge tick in, decide, wheels out, fleet link and log between."""
+
+from __future__ import annotations
+
+import signal
+import sys
+import time
+from pathlib import Path
+
+from models.bridge import BridgeClient
+from models.errors import EpuckFleetError
+from models.mavlink_io import mavlink
+from models.scenario import Scenario
+
+from agent.battery import BatteryConfig
+from agent.core import AgentCore
+from agent.telemetry_log import AgentLog
+from agent.vehicle import FailsafeConfig, VehicleEndpoint
+
+
+def load_planner(models_dir: str | None, planner: str):
+    """The learned planner, or (None, reason) when it cannot be used."""
+    if planner == "astar":
+        return None, None
+    try:
+        from models.learned_planner import LearnedPlanner
+
+        path = Path(models_dir) / "pdqn_general.onnx" if models_dir else None
+        return LearnedPlanner(path), None
+    except EpuckFleetError as error:
+        return None, str(error)
+
+
+def run_agent(robot_id: int, scenario: Scenario, bridge_url: str, gcs_url: str, key, failsafe: FailsafeConfig,
+              log_path: Path | None, models_dir: str | None = None, planner: str = "pdqn",
+              battery: BatteryConfig | None = None, streams_hz=None, duration_s: float | None = None,
+              idle_timeout_s: float = 30.0) -> int:
+    stop = {"now": False}
+
+    def _stop(signum, frame):  # noqa: ARG001
+        stop["now"] = True
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    learned, model_error = load_planner(models_dir, planner)
+    log = AgentLog(log_path, robot_id) if log_path else None
+    started = time.monotonic()
+    try:
+        with VehicleEndpoint(robot_id, scenario, gcs_url, key, failsafe, streams_hz) as vehicle, \
+                BridgeClient(bridge_url, robot_id) as bridge:
+            if log is not None:
+                vehicle.log_hook = log.mavlink
+            if model_error:
+                vehicle.arm_blocker = f"model check failed: {model_error}"
+                print(f"agent {robot_id}: {vehicle.arm_blocker}", file=sys.stderr, flush=True)
+            core = AgentCore(scenario, robot_id, vehicle, learned, battery, log)
+            start = scenario.robot(robot_id).start
+            vehicle.state.x_m, vehicle.state.y_m = start.x_m, start.y_m
+            if model_error:
+                vehicle.statustext(mavlink.MAV_SEVERITY_CRITICAL, f"arming blocked: {vehicle.arm_blocker}")
+            core._set_mode(vehicle.state.mode, "")
+            last_tick = time.monotonic()
+            while not stop["now"] and (duration_s is None or time.monotonic() - started < duration_s):
+                frame = bridge.recv_frame(0.05)
+                vehicle.poll(0.0)
+                if frame is None:
+                    if time.monotonic() - last_tick > idle_timeout_s:
+                        print(f"agent {robot_id}: no bridge tick for {idle_timeout_s:g} s; exiting", file=sys.stderr)
+                        break
+                    continue
+                last_tick = time.monotonic()
+                left, right, grip = core.tick(frame)
+                if grip is not None:
+                    bridge.gripper(grip)
+                bridge.send_wheels(frame.time_usec, left, right)
+    finally:
+        if log is not None:
+            log.close()
+    return 0

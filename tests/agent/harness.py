@@ -1,0 +1,95 @@
+"""Twin, agents and a small GCS as real processes on 127.0.0.1 with OS-chosen ports."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+from ground.fleet_link import FleetLink
+from models.scenario import SCENARIO_DIR
+from models.signing import SigningKey
+
+ROOT = Path(__file__).resolve().parents[2]
+ENV = dict(os.environ, PYTHONPATH=str(ROOT))
+
+
+def scenario_file(tmp_path: Path, base: str = "warehouse", robots: int | None = None, **changes) -> Path:
+    document = yaml.safe_load((SCENARIO_DIR / f"{base}.yaml").read_text())
+    if robots is not None:
+        document["robots"] = document["robots"][:robots]
+    document.update(changes)
+    path = tmp_path / f"{document['name']}-test.yaml"
+    path.write_text(yaml.safe_dump(document, sort_keys=False))
+    return path
+
+
+class Fleet:
+    def __init__(self, tmp_path: Path, scenario: Path, robot_ids: list[int], agent_args: dict | None = None,
+                 speed: float = 0.0) -> None:
+        self.tmp = tmp_path
+        self.key_path = tmp_path / "fleet.key"
+        SigningKey.generate().save(self.key_path)
+        self.key = SigningKey.load(self.key_path)
+        self.ground = FleetLink(self.key, host="127.0.0.1", port=0, lost_after_s=5.0)
+        self.out = tmp_path / "twin"
+        ports = tmp_path / "ports.json"
+        self.twin = subprocess.Popen(
+            [sys.executable, "-m", "twin", "serve", "--scenario", str(scenario), "--bridge-port", "0", "--ports-file",
+             str(ports), "--wait-for-agents", "--out", str(self.out), "--speed", str(speed), "--link-timeout-s", "10"],
+            cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=open(tmp_path / "twin.log", "w"))
+        deadline = time.monotonic() + 60
+        while not ports.exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        port_map = json.loads(ports.read_text())
+        self.agents = {}
+        for rid in robot_ids:
+            extra = []
+            for name, value in (agent_args or {}).get(rid, {}).items():
+                extra += [f"--{name}", str(value)]
+            self.agents[rid] = subprocess.Popen(
+                [sys.executable, "-m", "agent", "--id", str(rid), "--scenario", str(scenario),
+                 "--bridge", f"udpout:127.0.0.1:{port_map[str(rid)]}", "--gcs", f"udpout:127.0.0.1:{self.ground.port}",
+                 "--key", str(self.key_path), "--log", str(tmp_path / f"agent-{rid}.mcap"), *extra],
+                cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=open(tmp_path / f"agent-{rid}.log", "w"))
+        self.ground.wait_for_robots(robot_ids, timeout_s=60)
+
+    def wait_done(self, robot_id: int, items: int, timeout_s: float = 120.0) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            status = self.ground.status(robot_id)
+            if len(status.items_reached) >= items and status.mission_seq == items - 1:
+                return True
+            time.sleep(0.1)
+        return False
+
+    def texts(self, robot_id: int) -> list[str]:
+        return [text for _, _, text in self.ground.status(robot_id).statustexts]
+
+    def report(self) -> dict:
+        """Stop the twin cleanly and read its ground-truth report."""
+        self.twin.send_signal(signal.SIGINT)
+        self.twin.wait(timeout=30)
+        return json.loads((self.out / "report.json").read_text())
+
+    def close(self) -> None:
+        for proc in self.agents.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+        for proc in self.agents.values():
+            try:
+                proc.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+        if self.twin.poll() is None:
+            self.twin.kill()
+        self.ground.close()
+
+    def agent_log(self, robot_id: int) -> str:
+        return (self.tmp / f"agent-{robot_id}.log").read_text()
