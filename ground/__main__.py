@@ -34,6 +34,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "train": ("ground.train_dqn:main", "train a PDQN or DQN planner (presets: pdqn-general, dqn-general, paper2-dqn)"),
     "export": ("ground.export:main", "export a trained Q-network to ONNX with its model card (checked, parity 1e-5)"),
     "federated": ("ground.federated:main", "federated DQN on the greenhouse (FedAvg; in-process or Flower)"),
+    "planners": ("ground.planners.compare:main", "compare DFS/BFS/Dijkstra/A*/greedy/RRT/RRT-Connect/RRT* and the learned planners"),
     "schedule": ("ground.scheduling.cli:main", "schedule a scenario's tasks (MOPFOA or a baseline), print/plot the front"),
     "calibrate-energy": ("ground.scheduling.calibrate:main", "fit the scheduler's energy model by driving a robot in the twin"),
 }

@@ -21,9 +21,11 @@ state and random generator; none of it leaves the client. Each round:
 The paper's preset: 2 clients, MLP 2-64-64-4 with ReLU, Adam lr 0.003, gamma 0.9,
 epsilon 1 -> 0.1, 1500 episodes per client. The paper does not say how many rounds; we
 use 150 rounds of 10 episodes: with each client seeing only its half of the greenhouse,
-15 rounds of 100 episodes let the two local models drift apart between averagings (test
-success of the global model 0.91-1.0 over 3 seeds, against 1.0 with 150 rounds). Our
-other interpretations: the client keeps its Adam moments between rounds (local state,
+long rounds let the two local models drift apart between averagings. Measured here: 15
+rounds of 100 episodes (target copied from the global model each round) gave a global
+test success of 1.0, 0.91 and 0.41 for seeds 2, 1 and 3; 150 rounds of 10 with each
+client's own target copy every 100 episodes gave 1.0 and 1.0 (seeds 1 and 2), every test
+start on a shortest path. Our other interpretations: the client keeps its Adam moments between rounds (local state,
 like its buffer);
 epsilon decays linearly over the first 30 % of each client's episodes; the global model
 is tested after every round from every free cell of the whole greenhouse.

@@ -498,9 +498,11 @@ def plot_curves(run_dir: Path) -> Path:
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
     window = 100
     if ep.size:
-        kernel = np.ones(min(window, ep.size)) / min(window, ep.size)
-        axes[0].plot(ep["global_step"], np.convolve(ep["success"], kernel, mode="same"), label="training (rolling 100)")
-        axes[1].plot(ep["global_step"], np.convolve(ep["episode_return"], kernel, mode="same"))
+        w = min(window, ep.size)
+        kernel = np.ones(w) / w
+        steps = ep["global_step"][w - 1:]  # trailing mean: no edge artefacts
+        axes[0].plot(steps, np.convolve(ep["success"], kernel, mode="valid"), label="training (rolling 100)")
+        axes[1].plot(steps, np.convolve(ep["episode_return"], kernel, mode="valid"))
     if ev.size:
         axes[0].plot(ev["global_step"], ev["success_rate"], "o-", label="evaluation (greedy, held out)")
         axes[2].plot(ev["global_step"], ev["loss"], "o-")
