@@ -10,9 +10,10 @@ median and IQR over seeds, and wall time.
 
 Figures (a flat dict, written as JSON by the CLI): ``hv_median.<family>.<algorithm>``,
 ``hv_iqr...``, ``igdplus_median...``, ``igdplus_iqr...``, ``time_s_median...``,
-``mopfoa_hv_minus_nsga2.<family>`` (and ``mopfoa_elitist_...``), ``mopfoa_time_s_50x5`` (median of 3 runs of MOPFOA at
-the default budget on a 50-task, 5-robot instance, the instance's distance matrix
-excluded) and ``instance_build_s_50x5`` (that matrix).
+``mopfoa_hv_minus_nsga2.<family>`` (and ``mopfoa_elitist_...``), ``mopfoa_time_s_50x5``
+(median over 5 seeded 50-task, 5-robot instances of one MOPFOA run at the default
+budget, building the instance's distance matrix excluded; ``..._max`` the slowest) and
+``instance_build_s_50x5`` (that matrix).
 """
 
 from __future__ import annotations
@@ -57,17 +58,17 @@ def _iqr(values) -> float:
     return 0.0 if q75 == q25 else float(q75 - q25)
 
 
-def time_mopfoa_50x5(budget: int, repeats: int = 3) -> tuple[float, float]:
-    """(median seconds MOPFOA takes on 50 tasks x 5 robots, seconds to build the instance)."""
-    t0 = time.perf_counter()
-    inst = generate_instance(50, 5, seed=0)
-    build_s = time.perf_counter() - t0
-    times = []
-    for seed in range(repeats):
+def time_mopfoa_50x5(budget: int, instances: int = 5) -> tuple[float, float, float]:
+    """MOPFOA at ``budget`` on 50 tasks x 5 robots, one run on each of ``instances`` seeded
+    instances: (median seconds, slowest seconds, median seconds to build an instance)."""
+    times, builds = [], []
+    for seed in range(instances):
+        t0 = time.perf_counter()
+        inst = generate_instance(50, 5, seed=seed)
+        builds.append(time.perf_counter() - t0)
         X0 = initial_population(inst.n_var, DEFAULT_POPULATION, seed)
-        result = mopfoa(Evaluator(inst, budget=budget), X0, budget, seed)
-        times.append(result.time_s)
-    return float(np.median(times)), build_s
+        times.append(mopfoa(Evaluator(inst, budget=budget), X0, budget, seed).time_s)
+    return float(np.median(times)), float(np.max(times)), float(np.median(builds))
 
 
 def run(quick: bool) -> dict[str, float]:
@@ -103,9 +104,11 @@ def run(quick: bool) -> dict[str, float]:
             gap = figures[f"hv_median.{family}.{name}"] - figures[f"hv_median.{family}.nsga2"]
             figures[f"{name.replace('-', '_')}_hv_minus_nsga2.{family}"] = gap
             print(f"  {name} - nsga2 median HV: {gap:+.3f}")
-    mopfoa_s, build_s = time_mopfoa_50x5(DEFAULT_BUDGET)
+    mopfoa_s, slowest_s, build_s = time_mopfoa_50x5(DEFAULT_BUDGET)
     figures["mopfoa_time_s_50x5"] = mopfoa_s
+    figures["mopfoa_time_s_50x5_max"] = slowest_s
     figures["instance_build_s_50x5"] = build_s
-    print(f"\nMOPFOA on 50 tasks x 5 robots at the default budget ({DEFAULT_BUDGET} evaluations): "
-          f"{mopfoa_s:.2f} s (goal <= 2 s); building the instance's distance matrix: {build_s:.2f} s")
+    print(f"\nMOPFOA on 50 tasks x 5 robots at the default budget ({DEFAULT_BUDGET} evaluations), 5 instances: "
+          f"median {mopfoa_s:.2f} s, slowest {slowest_s:.2f} s (goal <= 2 s); building an instance's distance "
+          f"matrix: {build_s:.2f} s")
     return figures

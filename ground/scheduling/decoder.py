@@ -28,6 +28,7 @@ scalar simulator in ``ground.scheduling.recharge``, which inserts the charging s
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -171,6 +172,32 @@ def evaluate(inst: Instance, X: np.ndarray, policy: RechargePolicy | None = None
     return Evaluation(F=F, G=G, charges=charges, charge_cost=cost)
 
 
+_PLAN_CACHE: "weakref.WeakKeyDictionary[Instance, dict]" = weakref.WeakKeyDictionary()
+PLAN_CACHE_SIZE = 50_000
+
+
+def _simulate_cached(inst: Instance, policy: RechargePolicy, robot: int, jobs: list[int],
+                     bookings: dict[int, list[tuple[float, float]]], record: bool) -> RobotPlan:
+    """``simulate_robot``, memoised on (policy, robot, route, bookings so far): a plan is a
+    pure function of those, and a converging population repeats routes a lot."""
+    if record:
+        return simulate_robot(inst, policy, robot, jobs, bookings, record=True)
+    cache = _PLAN_CACHE.setdefault(inst, {})
+    key = (policy, robot, tuple(jobs), tuple(tuple(b) for b in bookings.values()))
+    hit = cache.get(key)
+    if hit is None:
+        plan = simulate_robot(inst, policy, robot, jobs, bookings)
+        added = [(s.charger, (s.start_s, s.end_s)) for s in plan.charge_stops if s.end_s > s.start_s]
+        if len(cache) >= PLAN_CACHE_SIZE:
+            cache.clear()
+        cache[key] = (plan, added)
+        return plan
+    plan, added = hit
+    for charger, interval in added:
+        bookings[charger].append(interval)
+    return plan
+
+
 def simulate_fleet(inst: Instance, routes: np.ndarray, policy: RechargePolicy,
                    only: np.ndarray | None = None, record: bool = False) -> dict[int, RobotPlan]:
     """Scalar simulation of one member's routes [R, L] (``only`` selects robots).
@@ -190,7 +217,7 @@ def simulate_fleet(inst: Instance, routes: np.ndarray, policy: RechargePolicy,
     best_violation = np.inf
     for _ in range(max(len(order), 1)):
         bookings: dict[int, list[tuple[float, float]]] = {c: [] for c in range(inst.n_chargers)}
-        plans = {r: simulate_robot(inst, policy, r, jobs[r], bookings, record=record) for r in order}
+        plans = {r: _simulate_cached(inst, policy, r, jobs[r], bookings, record) for r in order}
         violation = sum(p.reserve_violation_j for p in plans.values())
         if violation < best_violation:
             best, best_violation = plans, violation

@@ -44,6 +44,7 @@ twin (it adds the pad's power while the robot keeps drawing).
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass, field
 
 from ground.scheduling.errors import SchedulingError
@@ -108,7 +109,7 @@ class RobotPlan:
         return max(0.0, self.reserve_j - self.min_energy_j)
 
 
-@dataclass
+@dataclass(slots=True)
 class _State:
     node: int
     heading: float
@@ -124,35 +125,65 @@ def _angle_between(a: float, b: float) -> float:
     return abs((a - b + math.pi) % (2.0 * math.pi) - math.pi)
 
 
-def _do_job(inst: Instance, st: _State, k: int, stops: list[Stop] | None = None) -> _State:
+class _Scalars:
+    """The instance's arrays as Python lists and floats: the scalar simulator runs on them
+    about three times faster than on numpy scalars (same IEEE arithmetic, same results)."""
+
+    def __init__(self, inst: Instance) -> None:
+        e = inst.energy
+        self.D = inst.distance_m.tolist()
+        self.H = inst.heading_rad.tolist()
+        self.start = inst.task_start_node.tolist()
+        self.end = inst.task_end_node.tolist()
+        self.earliest = inst.task_earliest_s.tolist()
+        self.service = inst.task_service_s.tolist()
+        self.release = inst.task_release_s.tolist()
+        self.deadline = inst.task_deadline_s.tolist()
+        self.bound = charger_bound_j(inst).tolist()
+        self.v, self.w = float(e.cruise_speed_mps), float(e.turn_rate_radps)
+        self.jpm, self.jpr, self.idle = float(e.drive_j_per_m), float(e.turn_j_per_rad), float(e.idle_w)
+
+
+_SCALARS: "weakref.WeakKeyDictionary[Instance, _Scalars]" = weakref.WeakKeyDictionary()
+
+
+def _scalars(inst: Instance) -> _Scalars:
+    found = _SCALARS.get(inst)
+    if found is None:
+        found = _SCALARS[inst] = _Scalars(inst)
+    return found
+
+
+def _do_job(inst: Instance, st: _State, k: int, stops: list[Stop] | None = None, c: _Scalars | None = None) -> _State:
     """The state after job k (no charging); the same arithmetic as ``decoder._lanes``."""
-    e = inst.energy
-    D, H = inst.distance_m, inst.heading_rad
-    s, end = int(inst.task_start_node[k]), int(inst.task_end_node[k])
-    d1 = D[st.node, s]
-    turn1 = _angle_between(H[st.node, s], st.heading) if d1 > 0 else 0.0
-    head1 = H[s, st.node] + math.pi if d1 > 0 else st.heading
-    d2 = D[s, end]
-    turn2 = _angle_between(H[s, end], head1) if d2 > 0 else 0.0
-    head2 = H[end, s] + math.pi if d2 > 0 else head1
-    drive_s = (d1 + d2) / e.cruise_speed_mps + (turn1 + turn2) / e.turn_rate_radps
-    arrive = st.t + d1 / e.cruise_speed_mps + turn1 / e.turn_rate_radps
-    begin = max(arrive, inst.task_earliest_s[k])
-    service, release = inst.task_service_s[k], inst.task_release_s[k]
-    finish = begin + service + d2 / e.cruise_speed_mps + turn2 / e.turn_rate_radps + release
-    step_used = e.drive_j_per_m * (d1 + d2) + e.turn_j_per_rad * (turn1 + turn2) + e.idle_w * (finish - st.t)
+    c = c or _scalars(inst)
+    D, H = c.D, c.H
+    s, end = c.start[k], c.end[k]
+    row = D[st.node]
+    d1 = row[s]
+    turn1 = _angle_between(H[st.node][s], st.heading) if d1 > 0 else 0.0
+    head1 = H[s][st.node] + math.pi if d1 > 0 else st.heading
+    d2 = D[s][end]
+    turn2 = _angle_between(H[s][end], head1) if d2 > 0 else 0.0
+    head2 = H[end][s] + math.pi if d2 > 0 else head1
+    drive_s = (d1 + d2) / c.v + (turn1 + turn2) / c.w
+    arrive = st.t + d1 / c.v + turn1 / c.w
+    begin = max(arrive, c.earliest[k])
+    service, release = c.service[k], c.release[k]
+    finish = begin + service + d2 / c.v + turn2 / c.w + release
+    step_used = c.jpm * (d1 + d2) + c.jpr * (turn1 + turn2) + c.idle * (finish - st.t)
     if stops is not None:
-        e_arrive = st.e - (e.drive_j_per_m * d1 + e.turn_j_per_rad * turn1 + e.idle_w * (arrive - st.t))
-        e_begin = e_arrive - e.idle_w * (begin - arrive)
-        e_served = e_begin - e.idle_w * service
+        e_arrive = st.e - (c.jpm * d1 + c.jpr * turn1 + c.idle * (arrive - st.t))
+        e_begin = e_arrive - c.idle * (begin - arrive)
+        e_served = e_begin - c.idle * service
         stops.append(Stop("task", s, k, None, arrive, begin, begin + service, e_arrive, e_begin, e_served))
         if end != s or release > 0:
-            at_drop = begin + service + d2 / e.cruise_speed_mps + turn2 / e.turn_rate_radps
-            e_drop = e_served - (e.drive_j_per_m * d2 + e.turn_j_per_rad * turn2 + e.idle_w * (at_drop - begin - service))
+            at_drop = begin + service + d2 / c.v + turn2 / c.w
+            e_drop = e_served - (c.jpm * d2 + c.jpr * turn2 + c.idle * (at_drop - begin - service))
             stops.append(Stop("drop", end, k, None, at_drop, at_drop, finish, e_drop, e_drop, st.e - step_used))
     return _State(node=end, heading=head2, t=finish, e=st.e - step_used, used=st.used + step_used,
                   dist=st.dist + d1 + d2, busy=st.busy + drive_s + service + release,
-                  late=st.late + max(finish - inst.task_deadline_s[k], 0.0))
+                  late=st.late + max(finish - c.deadline[k], 0.0))
 
 
 @dataclass(frozen=True)
@@ -169,8 +200,9 @@ class _Profile:
 def _profile(inst: Instance, st: _State, jobs: list[int], first: int, bound, reserve_j: float) -> _Profile:
     after, margins = [], []
     cur = st
+    sc = _scalars(inst)
     for k in jobs[first:]:
-        cur = _do_job(inst, cur, k)
+        cur = _do_job(inst, cur, k, c=sc)
         after.append(cur)
         margins.append(cur.e - bound[cur.node] - reserve_j)
     suffix = margins[:]
@@ -209,7 +241,8 @@ class _Option:
 
 
 def _options(inst: Instance, policy: RechargePolicy, st: _State, jobs: list[int], i: int, prof: _Profile,
-             capacity_j: float, reserve_j: float, bound, bookings, boost_j: float = 0.0) -> list[_Option]:
+             capacity_j: float, reserve_j: float, bound, bookings, boost_j: float = 0.0,
+             chargers: range | list[int] | None = None) -> list[_Option]:
     """Every charger as a stop before ``jobs[i]`` (or at the end when i == len(jobs)).
 
     How much to charge: the next job exactly (from the charger), the rest of the route from
@@ -218,24 +251,25 @@ def _options(inst: Instance, policy: RechargePolicy, st: _State, jobs: list[int]
     only sizes the charge; the reserve check itself is exact.
     """
     e = inst.energy
-    D, H = inst.distance_m, inst.heading_rad
+    sc = _scalars(inst)
+    D, H = sc.D, sc.H
     has_next = i < len(jobs)
-    next_node = int(inst.task_start_node[jobs[i]]) if has_next else None
+    next_node = sc.start[jobs[i]] if has_next else None
     tariff = inst.scenario.tariff
     cheapest = min(p.price_per_kwh for p in tariff.periods) if tariff else None
     buffer_j = policy.buffer_frac * capacity_j + boost_j
     out = []
-    for c in range(inst.n_chargers):
+    for c in (range(inst.n_chargers) if chargers is None else chargers):
         cn = int(inst.charger_node[c])
         net_w = e.net_charge_w(float(inst.charger_power_w[c]))
         if net_w <= 0:
             continue
-        d = D[st.node, cn]
-        turn = _angle_between(H[st.node, cn], st.heading) if d > 0 else 0.0
-        heading = H[cn, st.node] + math.pi if d > 0 else st.heading
-        travel_s = d / e.cruise_speed_mps + turn / e.turn_rate_radps
+        d = D[st.node][cn]
+        turn = _angle_between(H[st.node][cn], st.heading) if d > 0 else 0.0
+        heading = H[cn][st.node] + math.pi if d > 0 else st.heading
+        travel_s = d / sc.v + turn / sc.w
         arrive = st.t + travel_s
-        e_arrive = st.e - (e.drive_j_per_m * d + e.turn_j_per_rad * turn + e.idle_w * travel_s)
+        e_arrive = st.e - (sc.jpm * d + sc.jpr * turn + sc.idle * travel_s)
         if has_next:
             # the next job from the charger, started at arrival (a later start only shortens
             # earliest-start waits, so this over-estimates its need)
@@ -250,27 +284,51 @@ def _options(inst: Instance, policy: RechargePolicy, st: _State, jobs: list[int]
         start = arrive
         e_start, duration = e_arrive, 0.0
         for _ in range(6):
-            e_start = e_arrive - e.idle_w * (start - arrive)
+            e_start = e_arrive - sc.idle * (start - arrive)
             duration = max(target - e_start, 0.0) / net_w
             moved = _earliest_gap(bookings[c], start, duration)
             if moved == start:
                 break
             start = moved
         if has_next and policy.offpeak_fill and tariff is not None and tariff.price_at(start) <= cheapest + 1e-12:
-            back_s = D[cn, next_node] / e.cruise_speed_mps
-            slack_s = inst.task_earliest_s[jobs[i]] - (start + duration + back_s)
+            back_s = D[cn][next_node] / sc.v
+            slack_s = sc.earliest[jobs[i]] - (start + duration + back_s)
             if slack_s > 0:
                 room_s = max(policy.max_soc_frac * capacity_j - (e_start + net_w * duration), 0.0) / net_w
                 extra_s = min(slack_s, room_s)
                 if _earliest_gap(bookings[c], start, duration + extra_s) == start:
                     duration += extra_s
-        back_m = D[cn, next_node] if has_next else 0.0
-        resume = start + duration + back_m / e.cruise_speed_mps
-        detour = d + back_m - (D[st.node, next_node] if has_next else 0.0)
+        back_m = D[cn][next_node] if has_next else 0.0
+        resume = start + duration + back_m / sc.v
+        detour = d + back_m - (D[st.node][next_node] if has_next else 0.0)
         feasible = min(e_arrive, e_start) >= reserve_j - 1e-9
         out.append(_Option(c, d, turn, heading, arrive, start, duration, e_arrive, e_start,
                            e_start + net_w * duration, resume, detour, feasible))
     return out
+
+
+def _can_still_charge(inst: Instance, policy: RechargePolicy, st: _State, jobs: list[int], i: int, prof: _Profile,
+                      capacity_j: float, reserve_j: float, bound, bookings) -> bool:
+    """Whether some charger could take the robot from ``st`` above the reserve: the same
+    answer as ``any(o.feasible for o in _options(...))``, but a charger with nothing booked
+    after the robot's arrival is settled by the arrival energy alone (no queue, no sizing)."""
+    sc = _scalars(inst)
+    for c in range(inst.n_chargers):
+        if inst.energy.net_charge_w(float(inst.charger_power_w[c])) <= 0:
+            continue
+        cn = int(inst.charger_node[c])
+        d = sc.D[st.node][cn]
+        turn = _angle_between(sc.H[st.node][cn], st.heading) if d > 0 else 0.0
+        travel_s = d / sc.v + turn / sc.w
+        e_arrive = st.e - (sc.jpm * d + sc.jpr * turn + sc.idle * travel_s)
+        if e_arrive < reserve_j - 1e-9:
+            continue
+        arrive = st.t + travel_s
+        if all(b1 <= arrive for _, b1 in bookings[c]):
+            return True
+        if _options(inst, policy, st, jobs, i, prof, capacity_j, reserve_j, bound, bookings, chargers=[c])[0].feasible:
+            return True
+    return False
 
 
 def _best(options: list[_Option]) -> _Option | None:
@@ -318,7 +376,7 @@ def simulate_robot(inst: Instance, policy: RechargePolicy, robot: int, jobs: lis
     """
     capacity_j = float(inst.robot_capacity_j[robot])
     reserve_j = policy.reserve_frac * capacity_j
-    bound = charger_bound_j(inst)
+    bound = _scalars(inst).bound
     st = _State(node=int(inst.robot_node[robot]), heading=float(inst.robot_yaw_rad[robot]), t=0.0,
                 e=float(inst.robot_energy_j[robot]))
     plan = RobotPlan(robot, list(jobs), reserve_j=reserve_j, min_energy_j=st.e)
@@ -337,7 +395,13 @@ def simulate_robot(inst: Instance, policy: RechargePolicy, robot: int, jobs: lis
             i += 1
             continue
         if consecutive == 0:
-            near = [o for o in _options(inst, policy, st, jobs, i, prof, capacity_j, reserve_j, bound, bookings)
+            sc = _scalars(inst)
+            nxt = sc.start[jobs[i]]
+            close = [c for c in range(inst.n_chargers)
+                     if sc.D[st.node][int(inst.charger_node[c])] + sc.D[int(inst.charger_node[c])][nxt]
+                     - sc.D[st.node][nxt] <= policy.near_detour_m]
+            near = [o for o in (_options(inst, policy, st, jobs, i, prof, capacity_j, reserve_j, bound, bookings,
+                                         chargers=close) if close else [])
                     if o.feasible and o.detour_m <= policy.near_detour_m and o.start_s <= o.arrive_s + 1e-9
                     and o.duration_s > 0]
             if near:
@@ -350,8 +414,7 @@ def simulate_robot(inst: Instance, policy: RechargePolicy, robot: int, jobs: lis
         if i == len(jobs) - 1:
             safe = after.e - bound[after.node] >= reserve_j
         else:
-            safe = any(o.feasible for o in _options(inst, policy, after, jobs, i + 1, prof, capacity_j,
-                                                    reserve_j, bound, bookings))
+            safe = _can_still_charge(inst, policy, after, jobs, i + 1, prof, capacity_j, reserve_j, bound, bookings)
         if safe or consecutive >= MAX_CONSECUTIVE_CHARGES:
             st = _do_job(inst, st, jobs[i], stops) if record else after
             plan.min_energy_j = min(plan.min_energy_j, st.e)

@@ -121,3 +121,16 @@ def test_archive_keeps_the_extremes_when_truncating():
     lone = ParetoArchive(1, 2)
     lone.add(np.array([[0.0], [1.0]]), np.array([[0.0, 0.0], [5.0, 5.0]]), np.array([3.0, 0.0]))
     assert lone.F.tolist() == [[5.0, 5.0]]
+
+
+def test_bench_scores_every_algorithm_against_the_union_of_fronts():
+    from ground.scheduling.bench import run_instance
+
+    scores = run_instance(8, 2, seed=0, budget=120, algorithms=["mopfoa", "nsga2", "random", "greedy"])
+    assert set(scores) == {"mopfoa", "nsga2", "random", "greedy"}
+    for name, s in scores.items():
+        assert 0.0 <= s["hv"] <= 1.0 and s["igdplus"] >= 0.0
+        assert s["n_eval"] == (1 if name == "greedy" else 120)
+    # the union's reference front comes from these fronts, so someone is on it
+    assert min(s["igdplus"] for s in scores.values()) < max(s["igdplus"] for s in scores.values())
+    assert max(s["hv"] for s in scores.values()) > 0.0
