@@ -37,6 +37,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "planners": ("ground.planners.compare:main", "compare DFS/BFS/Dijkstra/A*/greedy/RRT/RRT-Connect/RRT* and the learned planners"),
     "schedule": ("ground.scheduling.cli:main", "schedule a scenario's tasks (MOPFOA or a baseline), print/plot the front"),
     "calibrate-energy": ("ground.scheduling.calibrate:main", "fit the scheduler's energy model by driving a robot in the twin"),
+    "train-maddpg": ("ground.train_maddpg:main", "train MADDPG (or independent DDPG, --algo ddpg) on the multi-robot env"),
 }
 
 

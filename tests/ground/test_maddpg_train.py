@@ -1,0 +1,168 @@
+"""MADDPG and independent DDPG: what the critics see, Polyak targets, eq. 18's target, tiny end-to-end runs."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from ground.train_maddpg import Config, JointSpaces, Learner, train
+from models.coop_observation import COOP_V1
+from models.errors import ConfigError
+from twin.multirobot_env import MultiRobotEnv
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _learner(algo, n=3, **kw):
+    env = MultiRobotEnv(n, seed=0)
+    sp = JointSpaces(env)
+    torch.manual_seed(0)
+    return Learner(Config(algo=algo, hidden="16,16", **kw), sp), sp
+
+
+def test_maddpg_critic_input_is_all_observations_and_all_actions_ddpg_only_its_own():
+    maddpg, sp = _learner("maddpg")
+    ddpg, _ = _learner("ddpg")
+    assert maddpg.critic_in == 3 * (COOP_V1.size + 2) == maddpg.critic.in_dim
+    assert ddpg.critic_in == COOP_V1.size + 2 == ddpg.critic.in_dim
+    assert maddpg.critic.members == ddpg.critic.members == 3  # a critic per agent
+
+
+@pytest.mark.parametrize("algo", ["maddpg", "ddpg"])
+def test_who_influences_each_critic(algo):
+    learner, _ = _learner(algo)
+    obs = torch.randn(5, 3, COOP_V1.size, requires_grad=True)
+    actions = torch.rand(5, 3, 2, requires_grad=True)
+    q = learner.q_values(obs, actions)  # [critic j, batch]
+    d_actions, d_obs = torch.autograd.grad(q[0].sum(), (actions, obs))
+    own = d_actions[:, 0].abs().sum()
+    others = d_actions[:, 1:].abs().sum()
+    others_obs = d_obs[:, 1:].abs().sum()
+    assert own > 0
+    if algo == "maddpg":
+        assert others > 0 and others_obs > 0  # agent 0's critic really gets agents 1 and 2's actions
+    else:
+        assert others == 0 and others_obs == 0  # independent: only its own observation and action
+
+
+def test_targets_move_by_tau():
+    learner, _ = _learner("maddpg", tau=0.05)
+    before = [p.detach().clone() for p in learner.critic_target.parameters()]
+    with torch.no_grad():
+        for p in learner.critic.parameters():
+            p.add_(1.0)
+    learner.polyak(learner.critic, learner.critic_target)
+    for old, new, online in zip(before, learner.critic_target.parameters(), learner.critic.parameters()):
+        torch.testing.assert_close(new, 0.05 * online + 0.95 * old)
+
+
+def test_one_update_fits_the_equation_18_target():
+    learner, sp = _learner("maddpg", gamma=0.9, critic_lr=0.0, actor_lr=0.0, tau=0.0)
+    rng = np.random.default_rng(0)
+    b = 8
+    batch = (rng.normal(size=(b, 3, COOP_V1.size)).astype(np.float32), rng.uniform(-1, 1, (b, 3, 2)).astype(np.float32),
+             rng.normal(size=(b, 3)).astype(np.float32), rng.normal(size=(b, 3, COOP_V1.size)).astype(np.float32),
+             (rng.uniform(size=(b, 3)) < 0.5).astype(np.float32))
+    obs, act, rew, nxt, term = (torch.as_tensor(x) for x in batch)
+    with torch.no_grad():
+        next_act = learner.actor_target(nxt.reshape(1, b * 3, -1)).reshape(b, 3, 2)  # b'_i = mu'(o'_i), shared actor
+        target = rew.T + 0.9 * (1 - term.T) * learner.q_values(nxt, next_act, target=True)
+        expected = ((learner.q_values(obs, act) - target) ** 2).mean(dim=1).sum() / 3
+    losses = learner.update(batch)  # learning rates 0: the loss is that of the untouched networks
+    assert losses["critic_loss"] == pytest.approx(float(expected), rel=1e-5)
+
+
+def test_shared_and_per_agent_actors():
+    shared, _ = _learner("maddpg")
+    separate, _ = _learner("maddpg", share_actor=False)
+    assert shared.actor.members == 1 and separate.actor.members == 3
+    obs = np.random.default_rng(1).normal(size=(3, COOP_V1.size)).astype(np.float32)
+    a = shared.act(obs)
+    assert a.shape == (3, 2) and np.all(np.abs(a) <= 1)
+    member = separate.actor.member(2)
+    np.testing.assert_allclose(member(torch.as_tensor(obs[2:3])).detach().numpy(), separate.act(obs)[2:3], atol=1e-6)
+
+
+@pytest.mark.parametrize("algo", ["maddpg", "ddpg"])
+def test_tiny_training_runs_end_to_end(tmp_path, algo):
+    summary = train(Config(algo=algo, total_timesteps=400, learning_starts=150, batch_size=32, eval_every=200,
+                           eval_episodes=2, hidden="16,16", env_kwargs='{"n_robots": 2, "layout": "mixed", "max_steps": 40}',
+                           out_dir=str(tmp_path), progress=False), command="test")
+    run = tmp_path / f"{algo}_seed1"
+    for name in ("config.json", "episodes.csv", "evals.csv", "summary.json", "curves.png", "model.pt", "final.pt", "reference_obs.npy"):
+        assert (run / name).stat().st_size > 0, name
+    assert summary["critic_input_size"] == (2 * (COOP_V1.size + 2) if algo == "maddpg" else COOP_V1.size + 2)
+    assert 0.0 <= summary["final_eval"]["reach_rate"] <= 1.0 and summary["episodes"] >= 400 // 40
+    checkpoint = torch.load(run / "model.pt", weights_only=False)
+    assert checkpoint["obs_spec"]["hash"] == COOP_V1.hash and checkpoint["algo"] == algo
+
+
+class UnequalEnv(ParallelEnv):
+    """Two agents with different observation sizes and action ranges; reward = -|a - target|."""
+
+    metadata = {"name": "unequal_v0"}
+
+    def __init__(self, seed=None):
+        self.possible_agents = ["a", "b"]
+        self._obs = {"a": spaces.Box(-1, 1, (3,), np.float32), "b": spaces.Box(-1, 1, (5,), np.float32)}
+        self._act = {"a": spaces.Box(-1, 1, (1,), np.float32), "b": spaces.Box(0, 4, (2,), np.float32)}
+        self.rng = np.random.default_rng(seed)
+
+    def observation_space(self, agent):
+        return self._obs[agent]
+
+    def action_space(self, agent):
+        return self._act[agent]
+
+    def reset(self, seed=None, options=None):
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+        self.agents = list(self.possible_agents)
+        self.t = 0
+        return {a: self.rng.uniform(-1, 1, self._obs[a].shape).astype(np.float32) for a in self.agents}, {a: {} for a in self.agents}
+
+    def step(self, actions):
+        assert self._act["b"].contains(actions["b"].astype(np.float32))
+        self.t += 1
+        rewards = {"a": -abs(float(actions["a"][0]) - 0.5), "b": -float(np.abs(actions["b"] - 3.0).sum())}
+        obs = {a: self.rng.uniform(-1, 1, self._obs[a].shape).astype(np.float32) for a in self.agents}
+        done = self.t >= 10
+        out = (obs, rewards, {a: False for a in self.agents}, {a: done for a in self.agents}, {a: {} for a in self.agents})
+        if done:
+            self.agents = []
+        return out
+
+
+def make_unequal(seed=None):
+    return UnequalEnv(seed)
+
+
+def test_any_parallel_env_with_box_spaces_trains(tmp_path):
+    summary = train(Config(env=f"{__name__}:make_unequal", env_kwargs="{}",
+                           total_timesteps=300, learning_starts=100, batch_size=32, eval_every=0, eval_episodes=2,
+                           hidden="16,16", out_dir=str(tmp_path), progress=False))
+    assert summary["n_agents"] == 2 and summary["critic_input_size"] == 2 * (5 + 2)  # padded to the largest spaces
+    assert np.isfinite(summary["final_eval"]["mean_return"])
+
+
+def test_bad_algo_and_env_raise():
+    with pytest.raises(ConfigError, match="algo"):
+        _learner("qmix")
+    with pytest.raises(ConfigError, match="module:function"):
+        train(Config(env="nothing", progress=False))
+
+
+def test_cli_help_and_error_exit():
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    out = subprocess.run([sys.executable, "-m", "ground", "train-maddpg", "--help"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and "--algo" in out.stdout and "Polyak" in out.stdout
+    bad = subprocess.run([sys.executable, "-m", "ground", "train-maddpg", "--algo", "qmix", "--total-timesteps", "10"],
+                         cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "qmix" in bad.stderr
