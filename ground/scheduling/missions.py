@@ -25,7 +25,9 @@ def mission_items(inst: Instance, schedule: Schedule) -> dict[int, list[MissionI
         for stop in plan.stops:
             x, y = (float(v) for v in inst.node_xy_m[stop.node])
             if stop.kind == "charge":
-                items.append(dock_and_charge(int(stop.charger), round(100.0 * stop.target_soc_frac, 1)))
+                # the target is rounded up to 0.1 %, so the robot never stops short of the plan
+                target_pct = min(math.ceil(1000.0 * stop.target_soc_frac - 1e-9) / 10.0, 100.0)
+                items.append(dock_and_charge(int(stop.charger), target_pct))
                 continue
             task = inst.scenario.tasks[stop.task]
             if stop.kind == "task":
