@@ -3,8 +3,9 @@
 (a) sample efficiency: env steps until the greedy policy first reaches a success
     threshold on held-out static maps, PDQN vs plain DQN, same everything else, median
     over seeds -> ``per_over_uniform_steps`` (< 1: prioritized replay + double Q needs
-    fewer steps). A run that never reaches it counts its whole budget (censored; the
-    number of such runs is reported).
+    fewer steps), with the shipped planner's dense reward, and
+    ``per_over_uniform_steps_sparse`` without the progress shaping. A run that never
+    reaches it counts its whole budget (censored; the number of such runs is reported).
 (b) generalisation of the *shipped* general PDQN (``models/onnx/pdqn_general.onnx``,
     through onnxruntime) on generated scenarios ``random:100000...`` (the scenario
     generator at 5 cm cells, never used in training, which used procedural grids at
@@ -47,37 +48,50 @@ def _fmt(v) -> str:
 # ----------------------------------------------------------------------------- (a)
 
 
+TASKS = {
+    # the shipped planner's reward (dense progress shaping), static maps of 10-16 cells
+    "dense": '{"movers": [0, 0], "rows": [10, 16], "cols": [10, 16]}',
+    # no progress shaping: only goal, collision, time and energy (where replay priorities should matter most)
+    "sparse": '{"movers": [0, 0], "rows": [8, 12], "cols": [8, 12], "reward": {"progress_per_cell": 0}}',
+}
+
+
 def sample_efficiency(quick: bool, out_dir: Path) -> dict[str, float]:
     from ground.train_dqn import Config, train
 
     seeds = [1] if quick else [1, 2, 3, 4, 5]
     budget = 15_000 if quick else 60_000
     threshold = 0.8 if quick else 0.9
-    env_kwargs = '{"movers": [0, 0], "rows": [10, 16], "cols": [10, 16]}'
-    results: dict[str, list] = {"pdqn": [], "dqn": []}
-    rows = []
-    for algo in ("pdqn", "dqn"):
-        for seed in seeds:
-            config = Config(env_id="epuck/GridGeneral-v0", env_kwargs=env_kwargs, seed=seed, total_timesteps=budget,
-                            num_envs=16, hidden="128,128", gamma=0.95, learning_starts=1000,
-                            eval_every=2_500, eval_episodes=50 if quick else 100,
-                            success_threshold=threshold, stop_at_threshold=True, prioritized=algo == "pdqn",
-                            double=algo == "pdqn", out_dir=str(out_dir), run_name=f"{algo}-s{seed}", progress=False,
-                            plots=False)
-            summary = train(config, command="python -m ground bench planning" + (" --quick" if quick else ""))
-            steps = summary["steps_to_threshold"]
-            results[algo].append(steps)
-            rows.append([algo, seed, steps if steps is not None else f">{budget}", summary["final_eval"]["success_rate"],
-                         summary["wall_s"]])
-    _print_table(f"(a) env steps to a greedy success rate >= {threshold} on held-out static maps",
-                 ["algo", "seed", "steps", "success at stop", "wall s"], rows)
-    med = {a: median([s if s is not None else budget for s in v]) for a, v in results.items()}
-    censored = {a: sum(s is None for s in v) for a, v in results.items()}
-    print(f"  median steps: PDQN {med['pdqn']:.0f}, DQN {med['dqn']:.0f} (runs that never got there: "
-          f"PDQN {censored['pdqn']}, DQN {censored['dqn']}, counted at the budget {budget})")
-    return {"pdqn_steps_median": float(med["pdqn"]), "dqn_steps_median": float(med["dqn"]),
-            "per_over_uniform_steps": float(med["pdqn"] / med["dqn"]), "seeds": float(len(seeds)),
-            "pdqn_runs_censored": float(censored["pdqn"]), "dqn_runs_censored": float(censored["dqn"])}
+    figures: dict[str, float] = {"seeds": float(len(seeds))}
+    for task, env_kwargs in TASKS.items():
+        if quick and task == "sparse":
+            continue
+        results: dict[str, list] = {"pdqn": [], "dqn": []}
+        rows = []
+        for algo in ("pdqn", "dqn"):
+            for seed in seeds:
+                config = Config(env_id="epuck/GridGeneral-v0", env_kwargs=env_kwargs, seed=seed, total_timesteps=budget,
+                                num_envs=16, hidden="128,128", gamma=0.95, learning_starts=1000, eval_every=2_500,
+                                eval_episodes=50 if quick else 100, success_threshold=threshold,
+                                stop_at_threshold=True, prioritized=algo == "pdqn", double=algo == "pdqn",
+                                out_dir=str(out_dir), run_name=f"{task}-{algo}-s{seed}", progress=False, plots=False)
+                summary = train(config, command="python -m ground bench planning" + (" --quick" if quick else ""))
+                steps = summary["steps_to_threshold"]
+                results[algo].append(steps)
+                rows.append([algo, seed, steps if steps is not None else f">{budget}",
+                             summary["final_eval"]["success_rate"], summary["wall_s"]])
+        _print_table(f"(a) {task} reward: env steps to a greedy success rate >= {threshold} on "
+                     f"{50 if quick else 100} held-out static maps (evaluated every 2500 steps)", ["algo", "seed", "steps", "success at stop", "wall s"], rows)
+        med = {a: median([s if s is not None else budget for s in v]) for a, v in results.items()}
+        censored = {a: sum(s is None for s in v) for a, v in results.items()}
+        print(f"  median steps: PDQN {med['pdqn']:.0f}, DQN {med['dqn']:.0f} (runs that never got there: "
+              f"PDQN {censored['pdqn']}, DQN {censored['dqn']}, counted at the budget {budget})")
+        suffix = "" if task == "dense" else f"_{task}"
+        figures.update({f"pdqn_steps_median{suffix}": float(med["pdqn"]), f"dqn_steps_median{suffix}": float(med["dqn"]),
+                        f"per_over_uniform_steps{suffix}": float(med["pdqn"] / med["dqn"]),
+                        f"pdqn_runs_censored{suffix}": float(censored["pdqn"]),
+                        f"dqn_runs_censored{suffix}": float(censored["dqn"])})
+    return figures
 
 
 # ----------------------------------------------------------------------------- (b)
@@ -98,6 +112,29 @@ def _rollout(policy: OnnxQPolicy, env) -> dict[str, np.ndarray]:
         if finished.all():
             break
     return out
+
+
+class _CostGreedy:
+    """A policy-shaped baseline: the lowest cost-to-go neighbour that is not statically blocked."""
+
+    def __init__(self, spec) -> None:
+        from models.observation import move_deltas
+
+        self.spec = spec
+        self.deltas = move_deltas(spec)
+        self.r = int(spec.param("patch_radius_cells"))
+
+    def q_values(self, obs: np.ndarray) -> np.ndarray:
+        side = 2 * self.r + 1
+        cost = obs[:, self.spec.slice_of("cost_to_go")].reshape(-1, side, side)
+        static = obs[:, self.spec.slice_of("static_occupancy")].reshape(-1, side, side)
+        q = np.empty((len(obs), len(self.deltas)))
+        for k, (dr, dc) in enumerate(self.deltas):
+            score = cost[:, self.r + dr, self.r + dc].astype(float)
+            if dr and dc:
+                score = score + 10 * (static[:, self.r + dr, self.r] + static[:, self.r, self.r + dc])
+            q[:, k] = -score
+        return q
 
 
 def generalisation(quick: bool) -> dict[str, float]:
@@ -150,6 +187,13 @@ def generalisation(quick: bool) -> dict[str, float]:
         except Exception:
             agree += not ok
     figures["agent_path_agrees_frac"] = agree / checked
+    # Reference: follow the static cost-to-go downhill and ignore the moving obstacles.
+    env = GridVecEnv(len(dynamic), "general", episodes=dynamic, seed=0)
+    env.cycle = False
+    greedy = _rollout(_CostGreedy(env.spec), env)
+    figures["greedy_ignoring_movers_success_dynamic"] = float(greedy["success"].mean())
+    print(f"  reference: descending the static cost-to-go and ignoring the movers succeeds on "
+          f"{greedy['success'].mean():.3f} of the dynamic maps (collisions {greedy['collided'].mean():.3f})")
     print(f"  the agent's planner (models.learned_planner, batch 1) agrees with the batched rollout on {agree}/{checked} maps")
     return figures
 

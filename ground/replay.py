@@ -8,10 +8,14 @@ Prioritized replay follows the PDQN paper (seed 000_*, sect. 4.2) and Schaul et 
 * eq. 11  IS weight       v_j = (1/M * 1/P(j))^beta = (M P(j))^-beta
 * eq. 12  normalised      v_j / max_k v_k
 
-Interpretations (the paper's eq. 12 is garbled in our copy): the maximum in eq. 12 is
-taken over the whole memory (max weight = (M min_k P(k))^-beta), as in Schaul's
-Algorithm 1 and OpenAI baselines, so weights only ever scale updates down and a batch
-without its rarest sample is not rescaled; M is the number of stored transitions. New
+Interpretations (the paper's eq. 12 is garbled in our copy): the paper's text calls eq.
+11 the weight "within the retention pool" and eq. 12 the weight "within the minibatch",
+so we divide by the largest weight *of the minibatch* (``normalize="batch"``, the
+default). Schaul's Algorithm 1 as OpenAI baselines implements it divides by the largest
+weight of the whole memory, (M min_k P(k))^-beta (``normalize="memory"``); measured here
+that shrinks every update (one near-zero priority in 1e5 makes all weights tiny) and
+PDQN then needed ~1.5x the steps of plain DQN to reach the bench's threshold. Either way
+weights only scale updates down. M is the number of stored transitions. New
 transitions enter at the largest priority seen so far, so each is replayed at least
 once with high probability. The sum tree is a flat array; a batch is sampled and updated
 with numpy level by level (no Python loop over samples): sampling is stratified (one
@@ -142,8 +146,11 @@ class PrioritizedReplayBuffer(ReplayBuffer):
     prioritized = True
 
     def __init__(self, capacity: int, obs_dim: int, rng: np.random.Generator, alpha: float = 0.6,
-                 eps: float = 1e-3) -> None:
+                 eps: float = 1e-3, normalize: str = "batch") -> None:
         super().__init__(capacity, obs_dim, rng)
+        if normalize not in ("batch", "memory"):
+            raise ReplayError(f"PER weight normalisation must be 'batch' or 'memory', got {normalize!r}")
+        self.normalize = normalize
         if not 0.0 <= alpha <= 1.0:
             raise ReplayError(f"PER alpha must be in [0, 1], got {alpha}")
         if eps <= 0:
@@ -163,11 +170,13 @@ class PrioritizedReplayBuffer(ReplayBuffer):
         return self.tree.get(indices) / self.tree.total
 
     def importance_weights(self, indices: np.ndarray, beta: float) -> np.ndarray:
-        """(M P(j))^-beta / max_k (M P(k))^-beta, eq. 11-12 (max over the whole memory)."""
+        """(M P(j))^-beta (eq. 11) divided by the largest weight (eq. 12) of the batch or the memory."""
         m = self.size
-        p = self.probabilities(indices)
+        w = (m * self.probabilities(indices)) ** -beta
+        if self.normalize == "batch":
+            return (w / w.max()).astype(np.float32)
         p_min = float(self.tree.tree[self.tree.leaves:self.tree.leaves + m].min()) / self.tree.total
-        return ((m * p) ** -beta / (m * p_min) ** -beta).astype(np.float32)
+        return (w / (m * p_min) ** -beta).astype(np.float32)
 
     def sample(self, batch_size: int, beta: float = 0.4) -> dict[str, np.ndarray]:
         if self.size == 0:
@@ -189,7 +198,7 @@ class PrioritizedReplayBuffer(ReplayBuffer):
 
 
 def make_buffer(prioritized: bool, capacity: int, obs_dim: int, rng: np.random.Generator, alpha: float = 0.6,
-                eps: float = 1e-3) -> ReplayBuffer:
+                eps: float = 1e-3, normalize: str = "batch") -> ReplayBuffer:
     if prioritized:
-        return PrioritizedReplayBuffer(capacity, obs_dim, rng, alpha, eps)
+        return PrioritizedReplayBuffer(capacity, obs_dim, rng, alpha, eps, normalize)
     return ReplayBuffer(capacity, obs_dim, rng)

@@ -7,7 +7,7 @@
 PDQN is the paper's sect. 4.2 (seed 000_*), eq. 9-15:
 
 * eq. 9-12, prioritized replay: see ``ground/replay.py`` (priority |delta| + eps,
-  P proportional to q^alpha, IS weights (M P)^-beta over their max);
+  P proportional to q^alpha, IS weights (M P)^-beta over their max in the minibatch);
 * eq. 13  q_eval = Q(s, a; theta)
 * eq. 14  q_target = r + gamma Q(s', argmax_b Q(s', b; theta); theta^-) -- the online net
   picks the next action, the target net values it. We multiply the bootstrap by
@@ -97,6 +97,8 @@ class Config:
     """initial PER beta, annealed linearly to 1 (eq. 11-12)"""
     per_eps: float = 1e-3
     """PER epsilon added to |delta| (eq. 9)"""
+    per_normalize: str = "batch"
+    """divide the IS weights by their largest in the minibatch ('batch', the paper's eq. 12 text) or in the whole memory ('memory', Schaul/baselines)"""
     hidden: str = "128,128"
     """hidden layer widths of the Q-network MLP, comma separated"""
     max_grad_norm: float = 10.0
@@ -357,7 +359,7 @@ def train(config: Config, command: str | None = None) -> dict[str, Any]:
     learner = Learner(obs_dim, n_actions, config.hidden_sizes, config.learning_rate, config.gamma,
                       config.double, config.max_grad_norm)
     buffer: ReplayBuffer = make_buffer(config.prioritized, config.buffer_size, obs_dim, rng,
-                                       config.per_alpha, config.per_eps)
+                                       config.per_alpha, config.per_eps, config.per_normalize)
     by_episodes = config.total_episodes > 0
     budget = config.total_episodes if by_episodes else config.total_timesteps
     q_fn = lambda x: learner.q(torch.as_tensor(x, dtype=torch.float32)).detach().numpy()  # noqa: E731

@@ -622,16 +622,20 @@ def make_paper2_eval(seed: int | None = None, scenario: str = "greenhouse", regi
     return GridVecEnv(len(episodes), "paper2", episodes=episodes, seed=seed)
 
 
-def make_general_vec(num_envs: int, seed: int | None = None, **procedural: Any) -> GridVecEnv:
-    return GridVecEnv(num_envs, "general", procedural=_procedural_from_kwargs(procedural), seed=seed)
+def make_general_vec(num_envs: int, seed: int | None = None, reward: dict | None = None, **procedural: Any) -> GridVecEnv:
+    """General-mode training env; ``reward`` overrides ``GeneralReward`` weights, e.g.
+    ``{"progress_per_cell": 0}`` for a sparse reward (goal, collision, time, energy only)."""
+    return GridVecEnv(num_envs, "general", procedural=_procedural_from_kwargs(procedural), seed=seed,
+                      general_reward=GeneralReward(**(reward or {})))
 
 
-def make_general_eval(seed: int | None = None, episodes: int = 200, **procedural: Any) -> GridVecEnv:
+def make_general_eval(seed: int | None = None, episodes: int = 200, reward: dict | None = None,
+                      **procedural: Any) -> GridVecEnv:
     """A fixed set of ``episodes`` procedural maps drawn from ``seed`` (held out from training seeds)."""
     maps = _procedural_from_kwargs(procedural)
     rng = np.random.default_rng([seed or 0, 7919])
     eps = [maps.draw(rng) for _ in range(episodes)]
-    return GridVecEnv(episodes, "general", episodes=eps, seed=seed)
+    return GridVecEnv(episodes, "general", episodes=eps, seed=seed, general_reward=GeneralReward(**(reward or {})))
 
 
 class _RandomEpisodeVecEnv(GridVecEnv):

@@ -47,7 +47,12 @@ def test_prioritized_buffer_priorities_and_importance_weights_match_the_formula(
     np.testing.assert_allclose(buf.probabilities(slots), p)
     beta = 0.7
     w = (5 * p) ** -beta  # eq. 11, M = 5 stored transitions
-    np.testing.assert_allclose(buf.importance_weights(slots, beta), w / w.max(), rtol=1e-6)  # eq. 12
+    np.testing.assert_allclose(buf.importance_weights(slots, beta), w / w.max(), rtol=1e-6)  # eq. 12, batch max
+    some = slots[[0, 3]]  # a batch without the rarest transition: normalised by its own max
+    np.testing.assert_allclose(buf.importance_weights(some, beta), w[[0, 3]] / w[[0, 3]].max(), rtol=1e-6)
+    buf.normalize = "memory"  # Schaul / baselines: by the largest weight in the memory
+    np.testing.assert_allclose(buf.importance_weights(some, beta), w[[0, 3]] / w.max(), rtol=1e-6)
+    buf.normalize = "batch"
     batch = buf.sample(4000, beta)
     freq = np.bincount(batch["indices"], minlength=5) / 4000
     np.testing.assert_allclose(freq, p, atol=0.02)
