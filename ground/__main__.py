@@ -38,6 +38,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "schedule": ("ground.scheduling.cli:main", "schedule a scenario's tasks (MOPFOA or a baseline), print/plot the front"),
     "calibrate-energy": ("ground.scheduling.calibrate:main", "fit the scheduler's energy model by driving a robot in the twin"),
     "train-maddpg": ("ground.train_maddpg:main", "train MADDPG (or independent DDPG, --algo ddpg) on the multi-robot env"),
+    "export-actor": ("ground.export_coop:main_actor", "export a MADDPG actor to ONNX with its model card (checked, parity 1e-5)"),
 }
 
 

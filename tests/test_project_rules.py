@@ -19,7 +19,7 @@ FORBIDDEN = {
     "agent": {"torch", "twin", "ground", "pybullet", "gymnasium", "pettingzoo", "pymoo"},
     "ground": {"agent"},
 }
-TORCH_ALLOWED_IN_MODELS = {"networks.py"}
+TORCH_ALLOWED_IN_MODELS = {"networks.py", "networks_marl.py", "networks_vision.py"}
 
 
 def _imports(path: Path) -> set[str]:

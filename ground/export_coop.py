@@ -1,0 +1,88 @@
+"""Export the MADDPG actor and the obstacle detector to ONNX (``export-actor``, ``export-detector``).
+
+Both go through ``ground.export.export_module``, the PDQN issue's export path: symbolic
+batch, ``onnx.checker`` full check, onnxruntime == torch within 1e-5 at batch 1 and 8 on
+reference inputs stored in the card, SHA-256 and size last, one self-contained file.
+The detector is a transformer: ``export_module`` traces with a batch of 4 (a batch-1
+example would fix the batch at 1) and writes no external ``.onnx.data``; our ViT's
+encoder is written out by hand (``models/networks_vision.py``), so there is no fused
+``nn.TransformerEncoder`` fast path to disable.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from models.cards import ModelCard, ModelError, card_path_for
+
+
+def _summary(run_dir: Path) -> dict:
+    path = run_dir / "summary.json"
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
+def export_actor_checkpoint(checkpoint: str | Path, out: str | Path, name: str | None = None, agent: int = 0) -> ModelCard:
+    """Export actor ``agent`` (0 for a shared actor) of a ``train-maddpg`` checkpoint to ``out``."""
+    import torch
+
+    from ground.export import export_module
+    from models.coop_observation import COOP_V1
+    from models.networks_marl import build_marl_network
+    from models.onnx_actor import ACTION_NAMES
+
+    checkpoint = Path(checkpoint)
+    if not checkpoint.exists():
+        raise ModelError(checkpoint, "checkpoint is missing (train first: python -m ground train-maddpg ...)")
+    data = torch.load(checkpoint, map_location="cpu", weights_only=False)
+    if "architecture" not in data or data["architecture"].get("class") != "EnsembleMLP":
+        raise ModelError(checkpoint, "not a train-maddpg checkpoint (no EnsembleMLP actor in it)")
+    spec = data.get("obs_spec") or {}
+    if (spec.get("name"), spec.get("version"), spec.get("hash")) != (COOP_V1.name, COOP_V1.version, COOP_V1.hash):
+        raise ModelError(checkpoint, f"trained on observation spec {spec.get('name')} v{spec.get('version')} "
+                                     f"(hash {spec.get('hash')}), not {COOP_V1.name} v{COOP_V1.version} ({COOP_V1.hash}): "
+                                     "only actors of our multi-robot env can drive an e-puck")
+    ensemble = build_marl_network(data["architecture"])
+    ensemble.load_state_dict(data["state_dict"])
+    if not 0 <= agent < ensemble.members:
+        raise ModelError(checkpoint, f"--agent {agent}: the checkpoint holds {ensemble.members} actor(s)")
+    actor = ensemble.member(agent)
+    run_dir = checkpoint.parent
+    ref_file = run_dir / "reference_obs.npy"
+    example = (np.load(ref_file).reshape(-1, COOP_V1.size) if ref_file.exists()
+               else np.random.default_rng(0).uniform(-1, 1, (8, COOP_V1.size))).astype(np.float32)[:8]
+    out = Path(out)
+    summary = _summary(run_dir)
+    env_kwargs = json.loads((data.get("config") or {}).get("env_kwargs") or "{}")
+    period_s = float(env_kwargs.get("control_period_s", 0.2))  # MultiRobotEnv's default
+    training = {"command": data.get("command"), "seed": data.get("seed"), "algo": data.get("algo"),
+                "checkpoint": checkpoint.name, "checkpoint_metrics": data.get("metrics"), "config": data.get("config"),
+                "actor": "shared by all agents" if ensemble.members == 1 else f"agent {agent} of {ensemble.members}",
+                "export_command": f"python -m ground export-actor --checkpoint {checkpoint} --out {out}"}
+    metrics = {k: summary[k] for k in ("final_eval", "best_eval", "episodes", "global_steps", "wall_s") if k in summary}
+    return export_module(actor, {"obs": example}, ["action"], out, model_name=name or out.stem, observation_spec=COOP_V1,
+                         action_names=list(ACTION_NAMES), training=training, metrics=metrics,
+                         notes=["action = (left, right) wheel speed / 6.28 rad/s in [-1, 1] (tanh)",
+                                f"trained at a control period of {period_s} s: run the actor at {1 / period_s:g} Hz"])
+
+
+def main_actor(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m ground export-actor",
+        description="Export a MADDPG / DDPG actor checkpoint (train-maddpg's model.pt or final.pt) to ONNX with its "
+                    "JSON card: onnx.checker full check, onnxruntime == torch within 1e-5 at batch 1 and 8, SHA-256, "
+                    "the coop-local observation spec, the training command, seed and metrics.")
+    parser.add_argument("--checkpoint", required=True, type=Path, help="model.pt or final.pt from a train-maddpg run folder")
+    parser.add_argument("--out", required=True, type=Path, help="the .onnx to write, e.g. models/onnx/maddpg_actor.onnx")
+    parser.add_argument("--name", help="model name in the card (default: the file's stem)")
+    parser.add_argument("--agent", type=int, default=0, help="which agent's actor when each agent has its own (default 0)")
+    args = parser.parse_args(argv)
+    if args.out.suffix != ".onnx":
+        parser.error(f"--out must end in .onnx, got {args.out}")
+    card = export_actor_checkpoint(args.checkpoint, args.out, args.name, args.agent)
+    print(f"wrote {args.out} ({card.size_bytes} bytes, sha256 {card.sha256[:16]}...) and {card_path_for(args.out)}; "
+          f"torch/onnxruntime max |diff| {card.reference['max_abs_diff_at_export']:.2e}")
+    return 0
