@@ -44,11 +44,10 @@ from agent.vehicle import VehicleEndpoint
 
 DOCK_TOLERANCE_M = 0.012
 STANDOFF_M = 0.16
-YIELD_DISTANCE_M = 0.22
+YIELD_DISTANCE_M = 0.30
 NEIGHBOUR_RADIUS_M = 0.6
 GRIPPER_WAIT_S = 1.0
 CHARGE_WAIT_S = 2.0
-REPLAN_PERIOD_S = 0.5
 
 
 @dataclass
@@ -83,6 +82,10 @@ class AgentCore:
         self._after_charge: str = "ready"  # "resume", "next", "ready", "hold"
         self._gripper_sent: bool = False
         self._gripper_result: int | None = None
+        self._pullover: tuple[float, float] | None = None
+        self._neighbours: dict[int, tuple[float, float]] = {}
+        self._logged_mode = vehicle.state.mode
+        self._yield_command = (0.0, 0.0)
         self._last_replan_s = -math.inf
         self._was_emergency = False
         self._last_xy = self.pose[:2]
@@ -103,6 +106,7 @@ class AgentCore:
         if mode != self.vehicle.state.mode:
             self._event(f"state {self.vehicle.state.mode.label} -> {mode.label}{': ' + why if why else ''}")
         self.vehicle.set_mode(mode, why)
+        self._logged_mode = mode
         self._phase_started_s = self.now_s
 
     @property
@@ -130,10 +134,19 @@ class AgentCore:
                 return int(item.param1)
         return self._home_index()
 
+    def _fresh_neighbours(self) -> dict[int, tuple[float, float]]:
+        """Neighbours' positions now: relayed positions at most 1.5 s old (robot time), extrapolated."""
+        out = {}
+        for n in self.vehicle.neighbours.values():
+            age = self.now_s - n.time_boot_ms / 1000.0
+            if -1.0 <= age <= 1.5 and self.now_wall - n.seen_s < 5.0:
+                age = max(age, 0.0)
+                out[n.system_id] = (n.x_m + n.vx_mps * age, n.y_m + n.vy_mps * age)
+        return out
+
     def _pad_taken(self, index: int) -> bool:
         charger = self.scenario.chargers[index]
-        return any(math.dist((n.x_m, n.y_m), charger.pose.xy) <= charger.pad_radius_m + 0.02
-                   for n in self.vehicle.neighbours.values() if self.now_wall - n.seen_s < 2.0)
+        return any(math.dist(xy, charger.pose.xy) <= charger.pad_radius_m + 0.02 for xy in self._neighbours.values())
 
     # -- the tick -------------------------------------------------------------------------
 
@@ -165,9 +178,10 @@ class AgentCore:
         found = self.memory.sense_ir(x, y, yaw, frame.ir_m, self.now_s)
         if found:
             self.counters.detections += len(found)
-        for n in self.vehicle.neighbours.values():
-            if self.now_wall - n.seen_s < 1.5 and math.dist((n.x_m, n.y_m), (x, y)) < NEIGHBOUR_RADIUS_M:
-                self.memory.sense_neighbour(n.x_m, n.y_m, self.now_s)
+        self._neighbours = self._fresh_neighbours()
+        for nid, (nx, ny) in self._neighbours.items():
+            if math.dist((nx, ny), (x, y)) < NEIGHBOUR_RADIUS_M:
+                self.memory.sense_neighbour(nx, ny, self.now_s)
         if self.log is not None:
             self.log.now_ns = frame.time_usec * 1000
             self.log.pose(x, y, yaw)
@@ -175,6 +189,10 @@ class AgentCore:
                 self.log.camera(frame.jpeg, self.now_s)
 
         self._requests()
+        if self.mode != self._logged_mode:  # changed by a command on the fleet link
+            self._event(f"state {self._logged_mode.label} -> {self.mode.label}: commanded")
+            self._logged_mode = self.mode
+            self._phase_started_s = self.now_s
         if b.charge_state == mavlink.MAV_BATTERY_CHARGE_STATE_FAILED or (self.battery.soc_frac <= 0.002 and not b.charging):
             if self.mode != AgentMode.DEPLETED:
                 self._say(mavlink.MAV_SEVERITY_EMERGENCY, "battery depleted: stopping")
@@ -224,21 +242,60 @@ class AgentCore:
             self.nav.start_leg((x, y), goal, blocked, self.now_s, tolerance)
             self._event(f"leg to ({goal[0]:.2f}, {goal[1]:.2f}) planned by {self.nav.leg.planner}")
         if self._yield(x, y, yaw):
-            return 0.0, 0.0, False
+            if self.nav.leg is not None:
+                self.nav.leg.progress_time_s = self.now_s  # waiting is not a stall
+            return self._yield_command[0], self._yield_command[1], False
         left, right, arrived = self.nav.follow(x, y, yaw, self.now_s, blocked)
         return left, right, arrived
 
     def _yield(self, x: float, y: float, yaw: float) -> bool:
-        """The higher id waits while a lower-id neighbour is close ahead."""
-        for n in self.vehicle.neighbours.values():
-            if n.system_id > self.robot.id or self.now_wall - n.seen_s > 1.5:
-                continue
-            dx, dy = n.x_m - x, n.y_m - y
-            if math.hypot(dx, dy) < YIELD_DISTANCE_M and dx * math.cos(yaw) + dy * math.sin(yaw) > 0:
-                if self.now_s - self._phase_started_s < 8.0:
-                    self.counters.yields += 1
-                    return True
-        return False
+        """Give way to a lower-id neighbour coming close: pull over to the side, wait until it has passed.
+
+        Returns True while yielding (the caller then uses ``self._yield_command``).
+        """
+        others = {nid: xy for nid, xy in self._neighbours.items()
+                  if nid < self.robot.id and math.dist(xy, (x, y)) < YIELD_DISTANCE_M}
+        if not others:
+            if self._pullover is not None:
+                self._event("right of way given: continuing")
+            self._pullover = None
+            return False
+        nid = min(others, key=lambda k: math.dist(others[k], (x, y)))
+        if self._pullover is None:
+            self.counters.yields += 1
+            self._pullover = self._pullover_point(x, y, others[nid])
+            self._event(f"yielding to robot {nid}: pulling over to ({self._pullover[0]:.2f}, {self._pullover[1]:.2f})")
+        from models.kinematics import steer_to
+
+        if math.dist((x, y), self._pullover) > 0.015:
+            self._yield_command = steer_to(x, y, yaw, *self._pullover, speed_frac=0.5, slow_within_m=0.03)
+        else:
+            self._yield_command = (0.0, 0.0)
+        return True
+
+    def _pullover_point(self, x: float, y: float, other: tuple[float, float]) -> tuple[float, float]:
+        """The free cell near us farthest to the side of the line toward the other robot."""
+        grid = self.scenario.grid
+        dx, dy = other[0] - x, other[1] - y
+        norm = math.hypot(dx, dy) or 1.0
+        ux, uy = dx / norm, dy / norm
+        best, best_score = (x, y), -math.inf
+        r0, c0 = grid.cell_of(x, y)
+        for dr in range(-4, 5):
+            for dc in range(-4, 5):
+                cell = (r0 + dr, c0 + dc)
+                if not grid.is_free(cell):
+                    continue
+                cx, cy = grid.center_of(cell)
+                rx, ry = cx - x, cy - y
+                if math.hypot(rx, ry) > 0.2 or math.dist((cx, cy), other) < 0.12:
+                    continue
+                lateral = abs(rx * uy - ry * ux)
+                toward = rx * ux + ry * uy
+                score = lateral - 0.6 * max(toward, 0.0) - 0.2 * max(-toward, 0.0)
+                if score > best_score:
+                    best, best_score = (cx, cy), score
+        return best
 
     def _step(self, x: float, y: float, yaw: float) -> tuple[float, float, bool | None]:
         mode = self.mode

@@ -30,6 +30,7 @@ from agent.astar import astar
 
 WAYPOINT_TOLERANCE_M = 0.025
 STALL_S = 4.0
+REPLAN_PERIOD_S = 0.5  # at most this often around the same detections
 LOOP_VISITS = 3
 
 
@@ -60,6 +61,7 @@ class Navigator:
         self.learned = learned_planner
         self.stats = NavStats()
         self.leg: Leg | None = None
+        self._last_replan_s = -math.inf
         self.on_event = lambda text: None
 
     # -- planning ----------------------------------------------------------------------
@@ -170,10 +172,13 @@ class Navigator:
             leg.best_distance_m = distance
             self.on_event(f"no progress for {STALL_S:g} s: replanning")
             self._replan((x_m, y_m), blocked)
-        elif self.path_blocked(blocked, x_m, y_m):
+        elif now_s - self._last_replan_s >= REPLAN_PERIOD_S and self.path_blocked(blocked, x_m, y_m):
+            self._last_replan_s = now_s
             self.stats.replans_avoid += 1
             self.on_event("obstacle on the route: replanning around it")
             self._replan((x_m, y_m), blocked)
+        if leg.planner == "astar-static" and self.path_blocked(blocked, x_m, y_m):
+            return 0.0, 0.0, False  # no way round the detection: wait for it to pass
         while len(leg.waypoints) > 1 and math.dist((x_m, y_m), leg.waypoints[0]) <= WAYPOINT_TOLERANCE_M * 2:
             leg.waypoints.pop(0)
         tx, ty = leg.waypoints[0]

@@ -87,7 +87,7 @@ class ObstacleMemory:
         return found
 
     def sense_neighbour(self, x_m: float, y_m: float, now_s: float) -> None:
-        self._mark(x_m, y_m, now_s, EPUCK.body_radius_m * 2 + 0.02)
+        self._mark(x_m, y_m, now_s, EPUCK.body_radius_m * 2 + 0.01)  # a lane 2 cells (0.1 m) aside stays open
 
     def blocked(self, now_s: float, clear_around: tuple[float, float] | None = None) -> np.ndarray:
         """Cells blocked by recent detections (bool [rows, cols]); the robot's own cell is never blocked."""

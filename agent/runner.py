@@ -58,7 +58,7 @@ def run_agent(robot_id: int, scenario: Scenario, bridge_url: str, gcs_url: str, 
             vehicle.state.x_m, vehicle.state.y_m = start.x_m, start.y_m
             if model_error:
                 vehicle.statustext(mavlink.MAV_SEVERITY_CRITICAL, f"arming blocked: {vehicle.arm_blocker}")
-            core._set_mode(vehicle.state.mode, "")
+            core._event(f"agent {robot_id} up: scenario {scenario.name}, planner {planner if learned else 'astar'}")
             last_tick = time.monotonic()
             while not stop["now"] and (duration_s is None or time.monotonic() - started < duration_s):
                 frame = bridge.recv_frame(0.05)

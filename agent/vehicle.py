@@ -8,8 +8,10 @@ with the agent's state in ``custom_mode`` (``models.fleet.AgentMode``); telemetr
 for state changes and warnings; the mission service; the command service; the link-loss
 failsafe; neighbours' positions relayed by the ground.
 
-Timing: heartbeats, telemetry and link timeouts run on the wall clock (links fail in wall
-time); the values carry simulation time (``time_boot_ms`` = sim ms) from the bridge.
+Timing, as PX4's lockstep: telemetry streams run on the robot's clock (simulation time
+from the bridge, ``time_boot_ms`` = sim ms), so a twin running 20x real time streams 20x
+faster in wall time and neighbours stay fresh in simulated seconds; heartbeats (1 Hz) and
+the link-loss failsafe run on the wall clock, because links fail in wall time (PX4 PR #12010).
 
 Commands (``COMMAND_LONG`` -> ``COMMAND_ACK``): arm/disarm (disarm refused while moving
 unless param2 = 21196, the spec's force value), ``MISSION_START`` (armed and a mission
@@ -79,7 +81,8 @@ class Neighbour:
     y_m: float
     vx_mps: float
     vy_mps: float
-    seen_s: float
+    seen_s: float  # wall clock when it arrived
+    time_boot_ms: int = 0  # the neighbour's own (simulation) time of the position
 
 
 @dataclass
@@ -241,7 +244,7 @@ class VehicleEndpoint:
             return
         if kind == "LOCAL_POSITION_NED" and source != self.robot_id:
             x, y, _ = (message.y, message.x, 0.0)
-            self.neighbours[source] = Neighbour(source, x, y, message.vy, message.vx, now)
+            self.neighbours[source] = Neighbour(source, x, y, message.vy, message.vx, now, message.time_boot_ms)
             return
         if not self._for_us(message):
             self.counters.ignored_not_for_us += 1
@@ -359,9 +362,10 @@ class VehicleEndpoint:
         if now >= self._next_heartbeat_s:
             self._next_heartbeat_s = now + 1.0
             self._send_heartbeat()
+        stream_clock = self.state.time_boot_ms / 1000.0  # telemetry runs on the robot's (simulation) clock
         for msg_id, interval in self._interval_s.items():
-            if math.isfinite(interval) and now >= self._due_s[msg_id]:
-                self._due_s[msg_id] = max(self._due_s[msg_id] + interval, now)
+            if math.isfinite(interval) and (stream_clock >= self._due_s[msg_id] or stream_clock < self._due_s[msg_id] - 10 * interval):
+                self._due_s[msg_id] = max(self._due_s[msg_id] + interval, stream_clock)
                 message = self._telemetry(msg_id)
                 if message is not None:
                     self._send(message)

@@ -5,7 +5,8 @@ armed, battery, pose, mission id and progress, status texts), sends the ground's
 heartbeat at 1 Hz to every robot it knows, marks a robot lost after ``lost_after_s``
 without a heartbeat (and found when it returns), and relays each robot's
 ``LOCAL_POSITION_NED`` to the other robots unchanged (MAVLink routing: the relayed
-packet keeps its source system id and its signature), at most ``relay_hz`` per robot.
+packet keeps its source system id and its signature), at most ``relay_hz`` per robot in
+the robot's own (simulation) time, which its ``time_boot_ms`` carries.
 
 Clients (called from any thread) upload and download missions and send commands with
 the protocol's timeouts and retries, and raise typed errors: ``MissionRejected(item,
@@ -94,7 +95,7 @@ class RobotStatus:
     messages: int = 0
     packets_expected: int = 0  # from MAVLink sequence numbers: received + gaps
     last_seq: int | None = None
-    last_relay_s: float = -math.inf
+    last_relay_ms: int = -(10**12)  # robot time of the last relayed position
     inbox: "queue.Queue" = field(default_factory=queue.Queue, repr=False)
 
 
@@ -218,8 +219,9 @@ class FleetLink:
             status.x_m, status.y_m = x, y
             status.vx_mps, status.vy_mps = message.vy, message.vx
             status.time_boot_ms = message.time_boot_ms
-            if now - status.last_relay_s >= self.relay_period_s:
-                status.last_relay_s = now
+            if message.time_boot_ms - status.last_relay_ms >= self.relay_period_s * 1000 or \
+                    message.time_boot_ms < status.last_relay_ms:
+                status.last_relay_ms = message.time_boot_ms
                 raw = bytes(message.get_msgbuf())
                 for other in list(self.robots.values()):
                     if other.system_id != source and not other.lost:

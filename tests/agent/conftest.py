@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 
@@ -11,6 +12,8 @@ from agent.vehicle import FailsafeConfig, VehicleEndpoint
 from ground.fleet_link import FleetLink
 from models.scenario import load_scenario
 from models.signing import SigningKey
+
+sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parent))  # tests here import harness.py
 
 
 class AgentThread:

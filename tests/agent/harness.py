@@ -20,11 +20,12 @@ ROOT = Path(__file__).resolve().parents[2]
 ENV = dict(os.environ, PYTHONPATH=str(ROOT))
 
 
-def scenario_file(tmp_path: Path, base: str = "warehouse", robots: int | None = None, **changes) -> Path:
+def scenario_file(tmp_path: Path, base: str = "warehouse", robot_count: int | None = None, **changes) -> Path:
     document = yaml.safe_load((SCENARIO_DIR / f"{base}.yaml").read_text())
-    if robots is not None:
-        document["robots"] = document["robots"][:robots]
+    if robot_count is not None:
+        document["robots"] = document["robots"][:robot_count]
     document.update(changes)
+    document = {k: v for k, v in document.items() if v is not None}  # None drops a section
     path = tmp_path / f"{document['name']}-test.yaml"
     path.write_text(yaml.safe_dump(document, sort_keys=False))
     return path
@@ -46,6 +47,8 @@ class Fleet:
             cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=open(tmp_path / "twin.log", "w"))
         deadline = time.monotonic() + 60
         while not ports.exists() and time.monotonic() < deadline:
+            if self.twin.poll() is not None:
+                raise RuntimeError(f"the twin exited: {(tmp_path / 'twin.log').read_text()[-2000:]}")
             time.sleep(0.05)
         port_map = json.loads(ports.read_text())
         self.agents = {}
