@@ -38,10 +38,10 @@ simulation. Flower creates client objects afresh every round, so a client's priv
 node, as in a real deployment. With the same seeds both engines give the same global
 model within floating-point tolerance (Flower's FedAvg sums in float32, ours in float64).
 
-On separate machines (Flower's deployment engine): run ``flower-superlink`` on the
-server, one ``flower-supernode --superlink SERVER:9092 --node-config "partition-id=K"``
-per robot or client machine, and start the app built from ``server_fn`` / ``client_fn``
-of ``run_flower`` with ``flwr run``; see the README.
+On separate machines (Flower's deployment engine) the apps of ``ground/flower_app.py``
+(built by ``flower_apps``) run unchanged: ``flower-superlink`` on the server, one
+``flower-supernode --superlink SERVER:9092 --node-config "partition-id=K"`` per client
+machine, then ``flwr run``; see the README.
 """
 
 from __future__ import annotations
@@ -239,15 +239,17 @@ def run_inprocess(config: FedConfig, on_round: Any = None) -> list[np.ndarray]:
 STATE_KEY = "epuck-dqn-client"  # where a Flower node keeps its client's pickled private state
 
 
-def run_flower(config: FedConfig, on_round: Any = None) -> list[np.ndarray]:
-    """The same clients on Flower's offline simulation (FedAvg weighted by samples)."""
+def flower_apps(config: FedConfig, on_round: Any = None, history: dict | None = None) -> tuple[Any, Any]:
+    """(ServerApp, ClientApp) of the federated DQN on Flower, for simulation or deployment.
+
+    ``history["params"]`` receives the global parameters after every round.
+    """
     try:
         import flwr  # noqa: F401
         from flwr.client import ClientApp, NumPyClient
         from flwr.common import ConfigRecord, Context, ndarrays_to_parameters, parameters_to_ndarrays
         from flwr.server import ServerApp, ServerAppComponents, ServerConfig
         from flwr.server.strategy import FedAvg
-        from flwr.simulation import run_simulation
     except ImportError as error:
         raise ConfigError(f"the flower engine needs flwr: pip install 'epuck-fleet[flower]' ({error})") from None
 
@@ -268,7 +270,8 @@ def run_flower(config: FedConfig, on_round: Any = None) -> list[np.ndarray]:
     def client_fn(context: Context):
         return FlowerDQNClient(context).to_client()
 
-    history: dict[str, Any] = {"params": initial_parameters(config)}
+    history = {} if history is None else history
+    history["params"] = initial_parameters(config)
 
     class RecordingFedAvg(FedAvg):
         def aggregate_fit(self, server_round, results, failures):
@@ -288,8 +291,17 @@ def run_flower(config: FedConfig, on_round: Any = None) -> list[np.ndarray]:
                                    initial_parameters=ndarrays_to_parameters(history["params"]))
         return ServerAppComponents(strategy=strategy, config=ServerConfig(num_rounds=config.rounds))
 
-    run_simulation(server_app=ServerApp(server_fn=server_fn), client_app=ClientApp(client_fn=client_fn),
-                   num_supernodes=config.clients, backend_config={"client_resources": {"num_cpus": 1}, "init_args": {"num_cpus": 1}})
+    return ServerApp(server_fn=server_fn), ClientApp(client_fn=client_fn)
+
+
+def run_flower(config: FedConfig, on_round: Any = None) -> list[np.ndarray]:
+    """The same clients on Flower's offline simulation (FedAvg weighted by samples)."""
+    history: dict[str, Any] = {}
+    server_app, client_app = flower_apps(config, on_round, history)
+    from flwr.simulation import run_simulation
+
+    run_simulation(server_app=server_app, client_app=client_app, num_supernodes=config.clients,
+                   backend_config={"client_resources": {"num_cpus": 1}, "init_args": {"num_cpus": 1}})
     return history["params"]
 
 

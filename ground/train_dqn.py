@@ -342,6 +342,9 @@ def reference_observations(eval_env: Any, seed: int, count: int = 8) -> np.ndarr
 
 def train(config: Config, command: str | None = None) -> dict[str, Any]:
     """Run one training; returns the summary (also written to ``summary.json``)."""
+    hidden = config.hidden_sizes  # validate the config before the heavy imports
+    if config.total_episodes <= 0 and config.total_timesteps <= 0:
+        raise ConfigError("give a positive --total-timesteps or --total-episodes")
     import torch
     from tqdm import tqdm
 
@@ -356,7 +359,7 @@ def train(config: Config, command: str | None = None) -> dict[str, Any]:
     command = command or " ".join(["python -m ground train", *sys.argv[2:]])
     (run_dir / "config.json").write_text(json.dumps({**asdict(config), "algo": config.algo, "command": command}, indent=2))
 
-    learner = Learner(obs_dim, n_actions, config.hidden_sizes, config.learning_rate, config.gamma,
+    learner = Learner(obs_dim, n_actions, hidden, config.learning_rate, config.gamma,
                       config.double, config.max_grad_norm)
     buffer: ReplayBuffer = make_buffer(config.prioritized, config.buffer_size, obs_dim, rng,
                                        config.per_alpha, config.per_eps, config.per_normalize)

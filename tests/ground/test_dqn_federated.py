@@ -21,7 +21,7 @@ def test_fedavg_is_the_sample_weighted_average():
 
 
 def _tiny(tmp_path, **kw):
-    return FedConfig(rounds=2, episodes_per_round=3, learning_starts=16, batch_size=8, out_dir=str(tmp_path),
+    return FedConfig(rounds=2, episodes_per_round=2, learning_starts=16, batch_size=8, out_dir=str(tmp_path),
                      progress=False, **kw)
 
 
@@ -32,7 +32,7 @@ def test_clients_keep_private_state_and_only_parameters_leave(tmp_path):
     params = get_parameters(west.learner.q)
     out, samples, metrics = west.fit(params)
     assert [p.shape for p in out] == [p.shape for p in params]
-    assert samples == len(west.buffer) > 0 and west.episodes == 3 and len(east.buffer) == 0
+    assert samples == len(west.buffer) > 0 and west.episodes == 2 and len(east.buffer) == 0
 
 
 def test_tiny_federated_run_end_to_end(tmp_path):
