@@ -22,6 +22,7 @@ from models.errors import EpuckFleetError
 # name -> ("module:function", one-line help). Each function gets the parsed argv rest.
 BENCH_SUITES: dict[str, tuple[str, str]] = {
     "twin": ("ground.bench_twin:run", "real-time factor of the twin: bare physics, in-process, lockstep bridge processes"),
+    "agent": ("ground.bench_agent:run", "the agent: tick latency per stage, A* fallback rate, mission success over seeded missions"),
     "link": ("ground.bench_link:run", "fleet link: 32 agents' telemetry loss, ground CPU, 100-item upload latency clean and at 20 % loss"),
     "planning": ("ground.bench_planning:run", "learned planners: PDQN vs DQN steps, generalisation, paper-2 models, ONNX latency"),
     "schedule": ("ground.scheduling.bench:run", "MOPFOA vs NSGA-II, MOEA/D, OOA, HBO, heuristics: hypervolume, IGD+, time"),
@@ -39,6 +40,9 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "calibrate-energy": ("ground.scheduling.calibrate:main", "fit the scheduler's energy model by driving a robot in the twin"),
     "train-maddpg": ("ground.train_maddpg:main", "train MADDPG (or independent DDPG, --algo ddpg) on the multi-robot env"),
     "export-actor": ("ground.export_coop:main_actor", "export a MADDPG actor to ONNX with its model card (checked, parity 1e-5)"),
+    "vit-dataset": ("twin.vit_dataset:main", "render the obstacle detector's dataset with the twin's camera (labels from geometry)"),
+    "train-vit": ("ground.train_vit:main", "train the ViT obstacle detector (or the tiny CNN baseline, --model cnn)"),
+    "export-detector": ("ground.export_coop:main_detector", "export an obstacle detector to ONNX with its model card (checked, parity 1e-5)"),
 }
 
 

@@ -86,3 +86,72 @@ def main_actor(argv: list[str]) -> int:
     print(f"wrote {args.out} ({card.size_bytes} bytes, sha256 {card.sha256[:16]}...) and {card_path_for(args.out)}; "
           f"torch/onnxruntime max |diff| {card.reference['max_abs_diff_at_export']:.2e}")
     return 0
+
+
+def export_detector_checkpoint(checkpoint: str | Path, out: str | Path, name: str | None = None) -> ModelCard:
+    """Export a ``train-vit`` checkpoint (ViT or CNN) to ``out`` with its card."""
+    import torch
+
+    from ground.export import export_module
+    from models.networks_vision import build_detector, parameter_count
+    from models.onnx_detector import CAMERA_RGB_V1, OUTPUT_NAMES, preprocess
+
+    checkpoint = Path(checkpoint)
+    if not checkpoint.exists():
+        raise ModelError(checkpoint, "checkpoint is missing (train first: python -m ground train-vit ...)")
+    data = torch.load(checkpoint, map_location="cpu", weights_only=False)
+    if data.get("architecture", {}).get("class") not in ("ViTDetector", "TinyCNN"):
+        raise ModelError(checkpoint, "not a train-vit checkpoint (no ViTDetector or TinyCNN in it)")
+    spec = data.get("input_spec") or {}
+    if (spec.get("name"), spec.get("version"), spec.get("hash")) != (CAMERA_RGB_V1.name, CAMERA_RGB_V1.version, CAMERA_RGB_V1.hash):
+        raise ModelError(checkpoint, f"trained on input spec {spec.get('name')} v{spec.get('version')} (hash {spec.get('hash')}), "
+                                     f"not {CAMERA_RGB_V1.name} v{CAMERA_RGB_V1.version} ({CAMERA_RGB_V1.hash})")
+    net = build_detector(data["architecture"])
+    net.load_state_dict(data["state_dict"])
+    run_dir = checkpoint.parent
+    frames_file = run_dir / "reference_frames.npy"
+    if frames_file.exists():
+        example = preprocess(np.load(frames_file))[:8]
+    else:
+        example = np.random.default_rng(0).uniform(0, 1, (8, CAMERA_RGB_V1.size)).astype(np.float32)
+    out = Path(out)
+    summary = _summary(run_dir)
+    training = {"command": data.get("command"), "seed": data.get("seed"), "model": data.get("model"),
+                "architecture": data["architecture"], "parameters": parameter_count(net), "checkpoint": checkpoint.name,
+                "config": data.get("config"),
+                "export_command": f"python -m ground export-detector --checkpoint {checkpoint} --out {out}"}
+    metrics = dict(data.get("metrics") or {})
+    if "wall_s" in summary:
+        metrics["train_wall_s"] = summary["wall_s"]
+    card = export_module(net, {"rgb": example}, list(OUTPUT_NAMES), out, model_name=name or out.stem,
+                         observation_spec=CAMERA_RGB_V1, action_names=None, training=training, metrics=metrics,
+                         notes=["input: models.onnx_detector.preprocess(rgb uint8 [39, 52, 3]) = RGB / 255 flattened H x W x 3",
+                                "sector_logits: left, centre, right (sigmoid >= 0.5: an obstacle within 0.5 m in that sector)",
+                                "distance_logits: nearest obstacle <10 cm, 10-20, 20-30, 30-50 cm, none within 0.5 m (softmax)",
+                                "metrics.test: held-out split with layouts and colour hues never seen in training",
+                                "reference: export_module checked parity at batch 1 and 8 (max_abs_diff_at_export); the card "
+                                "keeps only the batch-1 frame and its outputs (8 frames of 6084 values made a 1.2 MB card)"])
+    # A frame is 6084 numbers: keep the card small by storing the batch-1 reference only (the onnx file is unchanged).
+    card.reference["inputs"] = card.reference["inputs"][:1]
+    card.reference["stored_batches"] = [1]
+    card.write(card_path_for(out))
+    return card
+
+
+def main_detector(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m ground export-detector",
+        description="Export an obstacle-detector checkpoint (train-vit's model.pt, ViT or CNN) to ONNX with its JSON card: "
+                    "traced with a batch of 4 (symbolic batch), one self-contained file, onnx.checker full check, "
+                    "onnxruntime == torch within 1e-5 at batch 1 and 8 on rendered frames, SHA-256, the camera-rgb "
+                    "input spec, the training command, seed and metrics.")
+    parser.add_argument("--checkpoint", required=True, type=Path, help="model.pt from a train-vit run folder")
+    parser.add_argument("--out", required=True, type=Path, help="the .onnx to write, e.g. models/onnx/vit_detector.onnx")
+    parser.add_argument("--name", help="model name in the card (default: the file's stem)")
+    args = parser.parse_args(argv)
+    if args.out.suffix != ".onnx":
+        parser.error(f"--out must end in .onnx, got {args.out}")
+    card = export_detector_checkpoint(args.checkpoint, args.out, args.name)
+    print(f"wrote {args.out} ({card.size_bytes} bytes, sha256 {card.sha256[:16]}...) and {card_path_for(args.out)}; "
+          f"torch/onnxruntime max |diff| {card.reference['max_abs_diff_at_export']:.2e}")
+    return 0
