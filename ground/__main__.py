@@ -25,6 +25,7 @@ BENCH_SUITES: dict[str, tuple[str, str]] = {
     "agent": ("ground.bench_agent:run", "the agent: tick latency per stage, A* fallback rate, mission success over seeded missions"),
     "link": ("ground.bench_link:run", "fleet link: 32 agents' telemetry loss, ground CPU, 100-item upload latency clean and at 20 % loss"),
     "planning": ("ground.bench_planning:run", "learned planners: PDQN vs DQN steps, generalisation, paper-2 models, ONNX latency"),
+    "coop-perception": ("ground.bench_coop:run", "MADDPG vs independent DDPG (reach, collisions), ViT vs CNN (F1, range over IR), ViT latency"),
     "schedule": ("ground.scheduling.bench:run", "MOPFOA vs NSGA-II, MOEA/D, OOA, HBO, heuristics: hypervolume, IGD+, time"),
 }
 
