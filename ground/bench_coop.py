@@ -138,10 +138,11 @@ def perception(quick: bool, out_dir: Path) -> dict[str, float]:
         m = metrics_of(*det.predict(x), test["sectors"], test["distance_bin"])
         figures[f"{name}_f1"] = m["sector_macro_f1"]
         figures[f"{name}_distance_accuracy"] = m["distance_accuracy"]
-        rows.append([name, m["sector_macro_f1"], m["f1_left"], m["f1_centre"], m["f1_right"], m["distance_accuracy"],
+        figures[f"{name}_f1_two_class"] = m["sector_two_class_macro_f1"]
+        rows.append([name, m["sector_macro_f1"], m["sector_two_class_macro_f1"], m["f1_left"], m["f1_centre"], m["f1_right"], m["distance_accuracy"],
                      m["distance_within_one_bin"], det.card.training.get("parameters", "")])
     _print_table(f"(b) detectors on {len(x)} unseen test frames (unseen layouts and hues)",
-                 ["model", "macro_f1", "f1_left", "f1_centre", "f1_right", "dist_acc", "dist_within_1_bin", "params"], rows)
+                 ["model", "macro_f1", "2-class_f1", "f1_left", "f1_centre", "f1_right", "dist_acc", "dist_within_1_bin", "params"], rows)
     figures["perception_test_frames"] = float(len(x))
     figures.update(approach_runs(detectors["vit"], 3 if quick else 20))
     return figures

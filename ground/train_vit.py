@@ -17,6 +17,11 @@ ignore, which is what the test split's unseen hues ask for; it never produces th
 hues' exact colours but does move colours across hue bands (documented here since it
 bears on how "unseen" the test colours are).
 
+Metrics: ``f1_left``, ``f1_centre``, ``f1_right`` are the F1 of "obstacle" in each
+sector, ``sector_macro_f1`` their mean (the issue's "macro F1 per sector", as we read it);
+``sector_two_class_macro_f1`` also averages in the F1 of "free" per sector (stricter,
+since "obstacle" is the majority class).
+
 Outputs in ``out_dir/run_name/``: ``config.json``, ``epochs.csv``, ``summary.json`` (val
 and test metrics: per-sector F1, their macro mean, distance-bin accuracy and macro F1),
 ``curves.png``, ``confusion.png`` (test split: one 2x2 matrix per sector and the 5x5
@@ -115,11 +120,12 @@ def f1_scores(truth: np.ndarray, predicted: np.ndarray) -> np.ndarray:
 def metrics_of(sector_prob: np.ndarray, distance_prob: np.ndarray, sectors: np.ndarray, bins: np.ndarray) -> dict:
     from models.onnx_detector import DISTANCE_BIN_NAMES, SECTOR_NAMES
 
-    f1 = f1_scores(sectors, sector_prob >= 0.5)
+    f1 = f1_scores(sectors, sector_prob >= 0.5)  # F1 of "obstacle" per sector
+    f1_free = f1_scores(1 - sectors, sector_prob < 0.5)  # F1 of "free" per sector
     predicted_bin = distance_prob.argmax(1)
     bin_f1 = f1_scores(np.eye(len(DISTANCE_BIN_NAMES))[bins], np.eye(len(DISTANCE_BIN_NAMES))[predicted_bin])
     out = {f"f1_{name}": float(v) for name, v in zip(SECTOR_NAMES, f1)}
-    out.update(sector_macro_f1=float(f1.mean()), sector_accuracy=float(((sector_prob >= 0.5) == sectors.astype(bool)).mean()),
+    out.update(sector_macro_f1=float(f1.mean()), sector_two_class_macro_f1=float(((f1 + f1_free) / 2).mean()), sector_accuracy=float(((sector_prob >= 0.5) == sectors.astype(bool)).mean()),
                distance_accuracy=float((predicted_bin == bins).mean()), distance_macro_f1=float(bin_f1.mean()),
                distance_within_one_bin=float((np.abs(predicted_bin - bins) <= 1).mean()), frames=int(len(bins)))
     return out
