@@ -318,11 +318,16 @@ def evaluate(env: Any, spaces_: JointSpaces, policy: Callable[[np.ndarray], np.n
 
 
 def _make_env(config: Config, kwargs: dict, seed: int) -> Any:
+    import inspect
+
     factory = load_env_factory(config.env)
     try:
-        return factory(seed=seed, **kwargs)
-    except TypeError:  # PettingZoo's own factories take no seed (reset(seed=) seeds them)
-        return factory(**kwargs)
+        params = inspect.signature(factory).parameters
+    except (TypeError, ValueError):
+        params = {}
+    takes_seed = "seed" in params or any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
+    # PettingZoo's own factories take no seed: reset(seed=) seeds them (the loop passes it)
+    return factory(seed=seed, **kwargs) if takes_seed else factory(**kwargs)
 
 
 def train(config: Config, command: str = "") -> dict:

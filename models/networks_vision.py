@@ -41,7 +41,9 @@ class Attention(nn.Module):
     def __init__(self, dim: int, heads: int) -> None:
         super().__init__()
         if dim % heads:
-            raise ValueError(f"embedding dim {dim} must be a multiple of heads {heads}")
+            from models.errors import ConfigError
+
+            raise ConfigError(f"ViT: embedding dim {dim} must be a multiple of the number of heads {heads}")
         self.heads = heads
         self.qkv = nn.Linear(dim, 3 * dim)
         self.proj = nn.Linear(dim, dim)
@@ -75,7 +77,9 @@ class ViTDetector(nn.Module):
                  height: int = IMAGE_HEIGHT_PX, width: int = IMAGE_WIDTH_PX, dropout: float = 0.0) -> None:
         super().__init__()
         if height % patch_h or width % patch_w:
-            raise ValueError(f"patches {patch_h}x{patch_w} must tile the {height}x{width} frame")
+            from models.errors import ConfigError
+
+            raise ConfigError(f"ViT: patches {patch_h}x{patch_w} px must tile the {height}x{width} px frame")
         self.config = {"dim": dim, "depth": depth, "heads": heads, "mlp_dim": mlp_dim, "patch_h": patch_h, "patch_w": patch_w,
                        "height": height, "width": width, "dropout": dropout}
         self.height, self.width = height, width

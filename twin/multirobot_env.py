@@ -27,7 +27,9 @@ contact with a robot - ``obstacle_collision_penalty`` per step in contact with a
 obstacle - ``energy_penalty_per_j`` x energy [J]. A robot that reached its waypoint
 (within ``goal_radius_m``) is parked: it stops, gets no more reward and stays an
 obstacle to the others. The episode ends for all when all arrived (terminated) or at
-``max_steps`` (truncated).
+``max_steps`` (truncated). The paper (000_*, sect. 4.2.1) gives MADDPG's loss but no
+reward, observation or episode rules: these are ours, with its objectives (reach the
+goal, avoid collisions, save energy) as the terms.
 
 Layouts (scenario documents built through ``models.scenario.load_document``, so the
 obstacles come from the scenario model): ``crossing`` (robots on a 0.4 m circle, goals
