@@ -48,6 +48,7 @@ def _parser() -> argparse.ArgumentParser:
                         help="state of charge to charge up to, 0..1 (default: %(default)s, spares the battery)")
     parser.add_argument("--reserve", type=float, default=0.10,
                         help="never plan to arrive at a charger with less than this state of charge (default: %(default)s)")
+    parser.add_argument("--stats", default=None, help="write tick timing and navigation figures as JSON here on exit")
     parser.add_argument("--telemetry-hz", type=float, default=None,
                         help="rate of every telemetry stream [Hz] (default: SYS_STATUS, BATTERY_STATUS, MISSION_CURRENT "
                              "1 Hz; LOCAL_POSITION_NED, ATTITUDE 4 Hz); MAV_CMD_SET_MESSAGE_INTERVAL changes them live")
@@ -110,7 +111,7 @@ def _run(args, scenario) -> int:
               f"{' signed, key ' + key.fingerprint() if key else ' UNSIGNED'}, log {log}", file=sys.stderr, flush=True)
         return run_agent(args.id, scenario, args.bridge, args.gcs, key, failsafe, log, args.models, args.planner,
                          BatteryConfig(reserve_frac=args.reserve, target_frac=args.charge_target), streams,
-                         args.duration_s)
+                         args.duration_s, stats_path=Path(args.stats) if args.stats else None)
     started = time.monotonic()
     told_no_bridge = False
     with VehicleEndpoint(args.id, scenario, args.gcs, key, failsafe, streams) as vehicle:

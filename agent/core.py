@@ -48,6 +48,8 @@ YIELD_DISTANCE_M = 0.30
 NEIGHBOUR_RADIUS_M = 0.6
 GRIPPER_WAIT_S = 1.0
 CHARGE_WAIT_S = 2.0
+BACKOFF_AFTER_S = 1.0  # an emergency stop longer than this backs the robot off
+BACKOFF_S = 0.5
 
 
 @dataclass
@@ -85,6 +87,9 @@ class AgentCore:
         self._pullover: tuple[float, float] | None = None
         self._neighbours: dict[int, tuple[float, float]] = {}
         self._logged_mode = vehicle.state.mode
+        self._backoff_until_s = -math.inf
+        self._emergency_since_s = 0.0
+        self.timing = {"perception": 0.0, "planning": 0.0, "control": 0.0, "logging": 0.0}  # wall s per stage
         self._yield_command = (0.0, 0.0)
         self._last_replan_s = -math.inf
         self._was_emergency = False
@@ -175,6 +180,7 @@ class AgentCore:
             if ack_command == mavlink.MAV_CMD_DO_GRIPPER:
                 self._gripper_result = ack_result
 
+        t_sense = time.perf_counter()
         found = self.memory.sense_ir(x, y, yaw, frame.ir_m, self.now_s)
         if found:
             self.counters.detections += len(found)
@@ -182,11 +188,16 @@ class AgentCore:
         for nid, (nx, ny) in self._neighbours.items():
             if math.dist((nx, ny), (x, y)) < NEIGHBOUR_RADIUS_M:
                 self.memory.sense_neighbour(nx, ny, self.now_s)
+        t_log = time.perf_counter()
+        self.timing["perception"] += t_log - t_sense
         if self.log is not None:
             self.log.now_ns = frame.time_usec * 1000
             self.log.pose(x, y, yaw)
             if frame.jpeg:
                 self.log.camera(frame.jpeg, self.now_s)
+        t_decide = time.perf_counter()
+        self.timing["logging"] += t_decide - t_log
+        planning_before = self.nav.planning_s
 
         self._requests()
         if self.mode != self._logged_mode:  # changed by a command on the fleet link
@@ -199,11 +210,22 @@ class AgentCore:
                 self._set_mode(AgentMode.DEPLETED, "battery flat")
             return 0.0, 0.0, None
         left, right, grip = self._step(x, y, yaw)
+        planning = self.nav.planning_s - planning_before
+        self.timing["planning"] += planning
+        self.timing["control"] += time.perf_counter() - t_decide - planning
+        if self.now_s < self._backoff_until_s:
+            return -2.0, -2.0, grip  # backing away from what stopped us
         if self.memory.emergency and (left + right) > 0:
             if not self._was_emergency:
                 self.counters.emergency_stops += 1
+                self._emergency_since_s = self.now_s
                 self._event("emergency stop: obstacle closer than the stop distance", 3)
             self._was_emergency = True
+            if self.now_s - self._emergency_since_s > BACKOFF_AFTER_S and self.mode != AgentMode.DOCKING:
+                self._backoff_until_s = self.now_s + BACKOFF_S
+                self._emergency_since_s = self.now_s + BACKOFF_S
+                self.nav.leg = None  # plan again from where the back-off leaves us
+                self._event("still blocked: backing off and replanning", 3)
             return 0.0, 0.0, grip
         if self._was_emergency and not self.memory.emergency:
             self._event("emergency stop cleared: resuming")

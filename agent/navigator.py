@@ -18,6 +18,7 @@ waypoint within the e-puck's limits.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -62,6 +63,7 @@ class Navigator:
         self.stats = NavStats()
         self.leg: Leg | None = None
         self._last_replan_s = -math.inf
+        self.planning_s = 0.0  # wall seconds spent planning (for the tick-time split)
         self.on_event = lambda text: None
 
     # -- planning ----------------------------------------------------------------------
@@ -129,6 +131,13 @@ class Navigator:
         self._replan(start_xy, blocked)
 
     def _replan(self, start_xy, blocked: np.ndarray) -> None:
+        started = time.perf_counter()
+        try:
+            self._replan_inner(start_xy, blocked)
+        finally:
+            self.planning_s += time.perf_counter() - started
+
+    def _replan_inner(self, start_xy, blocked: np.ndarray) -> None:
         leg = self.leg
         assert leg is not None
         try:
@@ -179,11 +188,12 @@ class Navigator:
             self._replan((x_m, y_m), blocked)
         if leg.planner == "astar-static" and self.path_blocked(blocked, x_m, y_m):
             return 0.0, 0.0, False  # no way round the detection: wait for it to pass
-        while len(leg.waypoints) > 1 and math.dist((x_m, y_m), leg.waypoints[0]) <= WAYPOINT_TOLERANCE_M * 2:
-            leg.waypoints.pop(0)
+        while len(leg.waypoints) > 1 and math.dist((x_m, y_m), leg.waypoints[0]) <= WAYPOINT_TOLERANCE_M:
+            leg.waypoints.pop(0)  # corners are reached, not cut: the map is inflated by only 5 mm past the body
         tx, ty = leg.waypoints[0]
         final = len(leg.waypoints) == 1
-        left, right = steer_to(x_m, y_m, yaw_rad, tx, ty, slow_within_m=0.05 if final else 0.02)
+        left, right = steer_to(x_m, y_m, yaw_rad, tx, ty, slow_within_m=0.05 if final else 0.02,
+                               turn_in_place_rad=0.35)
         return left, right, False
 
     @property

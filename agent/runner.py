@@ -31,10 +31,33 @@ def load_planner(models_dir: str | None, planner: str):
         return None, str(error)
 
 
+def _write_stats(path: Path, core: AgentCore, tick_s: list[float], log) -> None:
+    """Timing and navigation figures for the benchmarks (sense-to-actuate per tick, wall clock)."""
+    import json
+
+    import numpy as np
+
+    ticks = np.array(tick_s) * 1e3 if tick_s else np.zeros(1)
+    n = max(len(tick_s), 1)
+    stats = {
+        "ticks": len(tick_s),
+        "tick_p50_ms": float(np.percentile(ticks, 50)), "tick_p99_ms": float(np.percentile(ticks, 99)),
+        "tick_mean_ms": float(ticks.mean()),
+        **{f"{stage}_mean_ms": seconds * 1e3 / n for stage, seconds in core.timing.items()},
+        "legs": core.nav.stats.legs, "plans": core.nav.stats.plans, "fallbacks": core.nav.stats.fallbacks,
+        "replans_avoid": core.nav.stats.replans_avoid, "replans_stall": core.nav.stats.replans_stall,
+        "emergency_stops": core.counters.emergency_stops, "detections": core.counters.detections,
+        "battery_returns": core.counters.battery_returns, "charges": core.counters.charges,
+        "log_messages": log.messages if log else 0,
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(stats, indent=2) + "\n")
+
+
 def run_agent(robot_id: int, scenario: Scenario, bridge_url: str, gcs_url: str, key, failsafe: FailsafeConfig,
               log_path: Path | None, models_dir: str | None = None, planner: str = "pdqn",
               battery: BatteryConfig | None = None, streams_hz=None, duration_s: float | None = None,
-              idle_timeout_s: float = 30.0) -> int:
+              idle_timeout_s: float = 30.0, stats_path: Path | None = None) -> int:
     stop = {"now": False}
 
     def _stop(signum, frame):  # noqa: ARG001
@@ -60,6 +83,7 @@ def run_agent(robot_id: int, scenario: Scenario, bridge_url: str, gcs_url: str, 
                 vehicle.statustext(mavlink.MAV_SEVERITY_CRITICAL, f"arming blocked: {vehicle.arm_blocker}")
             core._event(f"agent {robot_id} up: scenario {scenario.name}, planner {planner if learned else 'astar'}")
             last_tick = time.monotonic()
+            tick_s: list[float] = []
             while not stop["now"] and (duration_s is None or time.monotonic() - started < duration_s):
                 frame = bridge.recv_frame(0.05)
                 vehicle.poll(0.0)
@@ -69,10 +93,14 @@ def run_agent(robot_id: int, scenario: Scenario, bridge_url: str, gcs_url: str, 
                         break
                     continue
                 last_tick = time.monotonic()
+                sensed = time.perf_counter()
                 left, right, grip = core.tick(frame)
                 if grip is not None:
                     bridge.gripper(grip)
                 bridge.send_wheels(frame.time_usec, left, right)
+                tick_s.append(time.perf_counter() - sensed)
+            if stats_path is not None:
+                _write_stats(stats_path, core, tick_s, log)
     finally:
         if log is not None:
             log.close()

@@ -1,0 +1,118 @@
+"""``python -m ground bench agent``: the agent's tick time, fallback rate and mission success.
+
+For each seed, a generated single-robot scenario (``random:<seed>:1``: random obstacles,
+clutter, visit points and zero to two people walking), a twin and an agent process, and
+a mission built from all of the scenario's tasks in nearest-first order (collect: go,
+grab, go to the drop zone, release; visit: go and hold the service time). Success is
+judged by the twin: every task done, no collision, no depletion. The agent writes its
+own timing (sense to actuate, per stage) and planner figures on exit.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from ground.fleet_link import FleetLink, FleetLinkError
+from ground.procs import FleetProcesses, ProcessError
+from models.mission_items import MissionItem
+from models.scenario import load_scenario
+from models.signing import SigningKey
+
+MISSION_SIM_LIMIT_S = 600.0  # simulated seconds a mission may take before it counts as failed
+MISSION_WALL_LIMIT_S = 300.0  # and a wall-clock guard
+
+
+def mission_for(scenario) -> list[MissionItem]:
+    robot = scenario.robots[0]
+    at = robot.start.xy
+    remaining = list(scenario.tasks)
+    items: list[MissionItem] = []
+    while remaining:
+        task = min(remaining, key=lambda t: math.dist(at, (t.x_m, t.y_m)))
+        remaining.remove(task)
+        if task.kind == "collect":
+            zone = scenario.drop_zone(task.drop_zone)
+            items += [MissionItem.waypoint(task.x_m, task.y_m), MissionItem.gripper(True),
+                      MissionItem.waypoint(zone.x_m, zone.y_m), MissionItem.gripper(False)]
+            at = (zone.x_m, zone.y_m)
+        else:
+            items.append(MissionItem.waypoint(task.x_m, task.y_m, task.service_s + 0.5))
+            at = (task.x_m, task.y_m)
+    return items
+
+
+def run_one(seed: int, key: SigningKey, key_path: Path, out: Path) -> dict:
+    spec = f"random:{seed}:1"
+    scenario = load_scenario(spec)
+    items = mission_for(scenario)
+    result = {"seed": seed, "tasks": len(scenario.tasks), "people": len(scenario.people), "done": False}
+    with FleetLink(key, host="127.0.0.1", port=0) as ground:
+        procs = FleetProcesses(spec, [1], ground.port, key_path, out / f"seed-{seed}")
+        try:
+            procs.start()
+            ground.wait_for_robots([1], timeout_s=60)
+            ground.upload_mission(1, items)
+            ground.arm(1)
+            ground.start_mission(1)
+            deadline = time.monotonic() + MISSION_WALL_LIMIT_S
+            while time.monotonic() < deadline:
+                procs.check()
+                status = ground.status(1)
+                if status.time_boot_ms / 1000.0 > MISSION_SIM_LIMIT_S:
+                    result["error"] = f"not done after {MISSION_SIM_LIMIT_S:g} s simulated"
+                    break
+                if len(status.items_reached) >= len(items) and status.mission_seq == len(items) - 1:
+                    result["done"] = True
+                    break
+                time.sleep(0.1)
+        except (FleetLinkError, ProcessError) as error:
+            result["error"] = str(error)
+        finally:
+            report = procs.stop()
+    stats = procs.agent_stats(1) or {}
+    if report:
+        result.update(tasks_completed=report["tasks_completed"], collisions=report["collisions_static"]
+                      + report["collisions_robot"] + report["collisions_person"], depletions=report["battery_depletions"],
+                      sim_time_s=report["sim_time_s"])
+    result["success"] = bool(report and result["done"] and report["tasks_completed"] == report["tasks_total"]
+                             and result["collisions"] == 0 and result["depletions"] == 0)
+    result["stats"] = stats
+    return result
+
+
+def run(quick: bool) -> dict[str, float]:
+    seeds = range(1, 4) if quick else range(1, 101)
+    results = []
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp)
+        key_path = out / "bench.key"
+        SigningKey.generate().save(key_path)
+        key = SigningKey.load(key_path)
+        print(f"{'seed':>4} {'tasks':>5} {'people':>6} {'done':>5} {'coll.':>5} {'sim s':>6} {'p50 ms':>7} {'p99 ms':>7} "
+              f"{'plans':>5} {'fallb.':>6}")
+        for seed in seeds:
+            r = run_one(seed, key, key_path, out)
+            s = r["stats"]
+            results.append(r)
+            print(f"{seed:>4} {r['tasks']:>5} {r['people']:>6} {str(r['success']):>5} {r.get('collisions', -1):>5} "
+                  f"{r.get('sim_time_s', 0):6.1f} {s.get('tick_p50_ms', math.nan):7.2f} {s.get('tick_p99_ms', math.nan):7.2f} "
+                  f"{s.get('plans', 0):>5} {s.get('fallbacks', 0):>6}{'  ' + r['error'] if 'error' in r else ''}", flush=True)
+    stats = [r["stats"] for r in results if r["stats"]]
+    plans = sum(s["plans"] for s in stats)
+    figures = {
+        "missions": len(results),
+        "mission_success": round(sum(r["success"] for r in results) / len(results), 4),
+        "fallback_rate": round(sum(s["fallbacks"] for s in stats) / plans, 4) if plans else 0.0,
+        "tick_p50_ms": round(statistics.median(s["tick_p50_ms"] for s in stats), 3) if stats else math.nan,
+        "tick_p99_ms": round(statistics.median(s["tick_p99_ms"] for s in stats), 3) if stats else math.nan,
+        "tick_p99_worst_ms": round(max(s["tick_p99_ms"] for s in stats), 3) if stats else math.nan,
+        "collisions_total": sum(r.get("collisions", 0) for r in results),
+    }
+    for stage in ("perception", "planning", "control", "logging"):
+        figures[f"{stage}_mean_ms"] = round(statistics.mean(s[f"{stage}_mean_ms"] for s in stats), 4) if stats else math.nan
+    print(" ".join(f"{k}={v}" for k, v in figures.items()))
+    return figures
