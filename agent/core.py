@@ -88,6 +88,7 @@ class AgentCore:
         self._neighbours: dict[int, tuple[float, float]] = {}
         self._logged_mode = vehicle.state.mode
         self._backoff_until_s = -math.inf
+        self.mode_redock = False
         self._emergency_since_s = 0.0
         self.timing = {"perception": 0.0, "planning": 0.0, "control": 0.0, "logging": 0.0}  # wall s per stage
         self._yield_command = (0.0, 0.0)
@@ -386,10 +387,19 @@ class AgentCore:
 
                 left, right = steer_to(x, y, yaw, *pad, speed_frac=0.3, slow_within_m=0.03)
                 return left, right, None
+            if getattr(self, "mode_redock", False):
+                self.mode_redock = False
+                self.vehicle.state.mode = AgentMode.CHARGING
+                return 0.0, 0.0, None
             self.counters.charges += 1
             self._set_mode(AgentMode.CHARGING, f"docked, charging to {self._charge_target:.0%}")
             return 0.0, 0.0, None
         if mode == AgentMode.CHARGING:
+            index = self._charger if self._charger is not None else self._home_index()
+            if math.dist((x, y), self._charger_xy(index)) > 0.025:
+                self.mode_redock = True
+                self.vehicle.state.mode = AgentMode.DOCKING  # crept off the pad centre: settle again, quietly
+                return 0.0, 0.0, None
             charging = self.vehicle.state.charge_state == mavlink.MAV_BATTERY_CHARGE_STATE_CHARGING
             if self.battery.soc_frac >= self._charge_target - 1e-3 or (
                     not charging and self.now_s - self._phase_started_s > CHARGE_WAIT_S and self.battery.soc_frac > 0.98):
@@ -448,8 +458,19 @@ class AgentCore:
         self._resume_item = item_index
         self._say(mavlink.MAV_SEVERITY_WARNING, f"battery {self.battery.soc_frac:.0%}: {needed:.0f} J needed to finish; "
                   f"charging first")
-        self._go_charge(index, self.battery.config.target_frac, after="resume", why="battery low")
+        self._go_charge(index, self._needed_target(item_index), after="resume", why="battery low")
         return True
+
+    def _needed_target(self, item_index: int) -> float:
+        """Charge enough to finish the mission from the charger with the reserve and 10 % to spare,
+        but never above the battery-sparing target."""
+        points, service = self._remaining(item_index)
+        index = self._charger_for_return()
+        pad = self._charger_xy(index)
+        needed = self.battery.needed_j(pad, points, service, pad)
+        config = self.battery.config
+        wanted = needed / self.battery.capacity_j + config.reserve_frac + 0.10
+        return min(config.target_frac, max(wanted, self.battery.soc_frac + 0.02))
 
     def _maybe_topup(self) -> None:
         config = self.battery.config
@@ -460,5 +481,8 @@ class AgentCore:
             if math.dist((x, y), charger.pose.xy) <= config.topup_within_m and not self._pad_taken(index):
                 self.counters.topups += 1
                 self._resume_item = self.vehicle.mission.current
-                self._go_charge(index, config.target_frac, after="resume", why="top-up next to a free charger")
+                target = self._needed_target(self.vehicle.mission.current)
+                if target <= self.battery.soc_frac + 0.02:
+                    return  # enough for the rest already: no top-up needed
+                self._go_charge(index, target, after="resume", why="top-up next to a free charger")
                 return
