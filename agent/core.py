@@ -71,7 +71,7 @@ class AgentCore:
         self.vehicle = vehicle
         self.log = log
         self.nav = Navigator(scenario.grid, learned_planner)
-        self.nav.on_event = self._event
+        self.nav.on_event = self._nav_event
         self.memory = ObstacleMemory(scenario.grid, scenario.obstacles, (scenario.arena.width_m, scenario.arena.height_m))
         self.battery = BatteryManager(scenario.grid, self.robot.battery_wh * 3600.0, battery)
         self.counters = AgentCounters()
@@ -89,6 +89,7 @@ class AgentCore:
         self._logged_mode = vehicle.state.mode
         self._backoff_until_s = -math.inf
         self.mode_redock = False
+        self._plan_logged_s = -math.inf
         self._emergency_since_s = 0.0
         self.timing = {"perception": 0.0, "planning": 0.0, "control": 0.0, "logging": 0.0}  # wall s per stage
         self._yield_command = (0.0, 0.0)
@@ -103,6 +104,11 @@ class AgentCore:
     def _event(self, text: str, level: int = 2) -> None:
         if self.log is not None:
             self.log.log(level, text)
+
+    def _nav_event(self, text: str) -> None:
+        self._event(text)
+        if text.startswith("planner fallback"):
+            self.vehicle.statustext(mavlink.MAV_SEVERITY_INFO, text[:150])
 
     def _say(self, severity: int, text: str) -> None:
         self.vehicle.statustext(severity, text)
@@ -196,6 +202,11 @@ class AgentCore:
             self.log.pose(x, y, yaw)
             if frame.jpeg:
                 self.log.camera(frame.jpeg, self.now_s)
+            if self.now_s - self._plan_logged_s >= 0.5:  # the plan ahead and what was detected, at 2 Hz
+                self._plan_logged_s = self.now_s
+                leg = self.nav.leg
+                recent = [(d.x_m, d.y_m) for d in self.memory.detections if self.now_s - d.time_s <= self.memory.fade_s]
+                self.log.plan(list(leg.waypoints) if leg else [], recent)
         t_decide = time.perf_counter()
         self.timing["logging"] += t_decide - t_log
         planning_before = self.nav.planning_s

@@ -139,8 +139,10 @@ def test_sigterm_leaves_a_finished_mcap(tmp_path, fleet_factory):
         summary = reader.get_summary()  # only a finished file has one
         schemas = {s.name for s in summary.schemas.values()}
         topics = {c.topic for c in summary.channels.values()}
-    assert {"foxglove.PoseInFrame", "foxglove.Log", "mavlink.HEARTBEAT", "mavlink.COMMAND_LONG"} <= schemas
-    assert {"/robot/pose", "/mavlink/tx/HEARTBEAT", "/mavlink/rx/COMMAND_LONG", "/mavlink/rx/MISSION_ITEM_INT"} <= topics
+    assert {"foxglove.PoseInFrame", "foxglove.Log", "foxglove.SceneUpdate", "mavlink.HEARTBEAT",
+            "mavlink.COMMAND_LONG"} <= schemas
+    assert {"/robot/pose", "/robot/plan", "/robot/log", "/mavlink/tx/HEARTBEAT", "/mavlink/rx/COMMAND_LONG",
+            "/mavlink/rx/MISSION_ITEM_INT"} <= topics
 
 
 def test_a_model_that_fails_its_card_check_blocks_arming(tmp_path, fleet_factory):
