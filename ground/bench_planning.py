@@ -62,6 +62,7 @@ def sample_efficiency(quick: bool, out_dir: Path) -> dict[str, float]:
     seeds = [1] if quick else [1, 2, 3, 4, 5]
     budget = 15_000 if quick else 60_000
     threshold = 0.8 if quick else 0.9
+    eval_every = 2_500 if quick else 1_000  # the resolution of "steps to threshold"
     figures: dict[str, float] = {"seeds": float(len(seeds))}
     for task, env_kwargs in TASKS.items():
         if quick and task == "sparse":
@@ -71,7 +72,7 @@ def sample_efficiency(quick: bool, out_dir: Path) -> dict[str, float]:
         for algo in ("pdqn", "dqn"):
             for seed in seeds:
                 config = Config(env_id="epuck/GridGeneral-v0", env_kwargs=env_kwargs, seed=seed, total_timesteps=budget,
-                                num_envs=16, hidden="128,128", gamma=0.95, learning_starts=1000, eval_every=2_500,
+                                num_envs=16, hidden="128,128", gamma=0.95, learning_starts=1000, eval_every=eval_every,
                                 eval_episodes=50 if quick else 100, success_threshold=threshold,
                                 stop_at_threshold=True, prioritized=algo == "pdqn", double=algo == "pdqn",
                                 out_dir=str(out_dir), run_name=f"{task}-{algo}-s{seed}", progress=False, plots=False)
@@ -80,13 +81,16 @@ def sample_efficiency(quick: bool, out_dir: Path) -> dict[str, float]:
                 results[algo].append(steps)
                 rows.append([algo, seed, steps if steps is not None else f">{budget}",
                              summary["final_eval"]["success_rate"], summary["wall_s"]])
-        _print_table(f"(a) {task} reward: env steps to a greedy success rate >= {threshold} on "
-                     f"{50 if quick else 100} held-out static maps (evaluated every 2500 steps)", ["algo", "seed", "steps", "success at stop", "wall s"], rows)
+        _print_table(f"(a) {task} reward: env transitions until the greedy success rate first is >= {threshold} on "
+                     f"{50 if quick else 100} held-out static maps (evaluated every {eval_every} steps)", ["algo", "seed", "steps", "success at stop", "wall s"], rows)
         med = {a: median([s if s is not None else budget for s in v]) for a, v in results.items()}
         censored = {a: sum(s is None for s in v) for a, v in results.items()}
         print(f"  median steps: PDQN {med['pdqn']:.0f}, DQN {med['dqn']:.0f} (runs that never got there: "
               f"PDQN {censored['pdqn']}, DQN {censored['dqn']}, counted at the budget {budget})")
+        mean = {a: float(np.mean([s if s is not None else budget for s in v])) for a, v in results.items()}
+        print(f"  mean steps: PDQN {mean['pdqn']:.0f}, DQN {mean['dqn']:.0f}")
         suffix = "" if task == "dense" else f"_{task}"
+        figures.update({f"pdqn_steps_mean{suffix}": mean["pdqn"], f"dqn_steps_mean{suffix}": mean["dqn"]})
         figures.update({f"pdqn_steps_median{suffix}": float(med["pdqn"]), f"dqn_steps_median{suffix}": float(med["dqn"]),
                         f"per_over_uniform_steps{suffix}": float(med["pdqn"] / med["dqn"]),
                         f"pdqn_runs_censored{suffix}": float(censored["pdqn"]),
