@@ -30,9 +30,9 @@ def test_shipped_models_match_their_cards(name):
     assert card.training["command"].startswith("python -m ground") and card.training["seed"] is not None
 
 
-def test_shipped_models_are_small():
-    total = sum(p.stat().st_size for p in (ROOT / "models" / "onnx").glob("*"))
-    assert total < 2_000_000
+def test_shipped_planner_models_are_small():
+    files = [shipped_model(n).with_suffix(s) for n in SHIPPED for s in (".onnx", ".json")]
+    assert sum(p.stat().st_size for p in files) < 1_000_000
 
 
 @pytest.mark.parametrize("scenario_name", ["greenhouse", "warehouse", "random:424242"])
