@@ -1,9 +1,10 @@
 """``python -m ground bench coop-perception [--quick]``: MADDPG vs independent DDPG, ViT vs CNN.
 
 (a) cooperation: MADDPG and independent DDPG trained by ``ground.train_maddpg`` with the
-    same settings and seeds (3 seeds; ``--quick``: 1 seed, a tiny budget), each on the
-    ``mixed`` layouts (crossing and corridor swap) with 3 robots, then its shared actor
-    (deterministic) evaluated on ``crossing`` and ``corridor-swap`` with 2, 3 and 4
+    same settings and seeds (3 seeds x 40k joint steps; ``--quick``: 1 seed, a tiny
+    budget), each on the ``mixed`` layouts (crossing and corridor swap) with 3 robots;
+    the checkpoint kept is the best of the trainer's evaluations every 5k steps (on its
+    own evaluation seeds); its shared actor (deterministic) is then evaluated on ``crossing`` and ``corridor-swap`` with 2, 3 and 4
     robots on the same held-out episodes: goal-reach rate (fraction of robots at their
     waypoint by the time limit), robot-robot collisions per episode (contacts that
     started, each pair once), time to goal of those that arrived. The actor's
@@ -62,13 +63,15 @@ def cooperation(quick: bool, out_dir: Path) -> dict[str, float]:
     from twin.multirobot_env import MultiRobotEnv
 
     seeds = (1,) if quick else (1, 2, 3)
-    steps = 1_500 if quick else 25_000
+    steps = 1_500 if quick else 40_000
     episodes = 3 if quick else 20
     results: dict[tuple[str, str, int], list[dict]] = {}
     for algo in ("maddpg", "ddpg"):
         for seed in seeds:
+            # model selection on the trainer's own evaluation seeds (10_000 + k), never the bench's (50_000 + k)
             config = Config(algo=algo, seed=seed, total_timesteps=steps, learning_starts=min(2_000, steps // 3),
-                            eval_every=0, eval_episodes=2 if quick else 10, out_dir=str(out_dir / "coop"), progress=False)
+                            eval_every=0 if quick else 5_000, eval_episodes=2 if quick else 10,
+                            out_dir=str(out_dir / "coop"), progress=False)
             t0 = time.time()
             summary = train(config, command=f"bench coop-perception: {algo} seed {seed}")
             learner = _trained_learner(Config, JointSpaces, Learner, config, out_dir)
@@ -78,8 +81,10 @@ def cooperation(quick: bool, out_dir: Path) -> dict[str, float]:
                     sp = JointSpaces(env)
                     ev = evaluate(env, sp, learner.act, episodes, seed=50_000)
                     results.setdefault((algo, layout, n), []).append(ev)
-            print(f"  trained {algo} seed {seed} in {time.time() - t0:.0f} s (final training eval: "
-                  f"reach {summary['final_eval'].get('reach_rate', float('nan')):.3f})", flush=True)
+            best = summary["best_eval"]
+            print(f"  trained {algo} seed {seed} in {time.time() - t0:.0f} s (kept step {best.get('step')}: training-eval "
+                  f"reach {best.get('reach_rate', float('nan')):.3f}, collisions {best.get('robot_collisions', float('nan')):.3f})",
+                  flush=True)
     rows = []
     figures: dict[str, float] = {}
     for algo in ("maddpg", "ddpg"):
@@ -109,12 +114,12 @@ def cooperation(quick: bool, out_dir: Path) -> dict[str, float]:
 
 
 def _trained_learner(Config, JointSpaces, Learner, config, out_dir: Path):
-    """The run's final actor, loaded back from its checkpoint."""
+    """The run's best-evaluated actor (``model.pt``), loaded back from its checkpoint."""
     import torch
 
     from twin.multirobot_env import MultiRobotEnv
 
-    data = torch.load(Path(config.out_dir) / f"{config.algo}_seed{config.seed}" / "final.pt", weights_only=False)
+    data = torch.load(Path(config.out_dir) / f"{config.algo}_seed{config.seed}" / "model.pt", weights_only=False)
     learner = Learner(config, JointSpaces(MultiRobotEnv(3)))
     learner.actor.load_state_dict(data["state_dict"])
     return learner
