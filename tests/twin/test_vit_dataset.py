@@ -97,3 +97,22 @@ def test_splits_render_disjoint_layouts_with_consistent_arrays():
     assert np.array_equal(none, train["sectors"].sum(1) == 0)  # "none within range" iff no sector is blocked
     obstacle_colours = {o.color for o in random_layout(int(test["layout"][0]), "test").obstacles}
     assert all(int(colorsys.rgb_to_hsv(*c)[0] * HUE_BANDS) % HUE_BANDS in TEST_HUE_BANDS for c in obstacle_colours)
+
+
+def test_the_command_writes_three_splits_and_refuses_bad_counts(tmp_path):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    env = dict(os.environ, PYTHONPATH=str(root))
+    cmd = [sys.executable, "-m", "ground", "vit-dataset", "--out", str(tmp_path), "--train-layouts", "1", "--val-layouts", "1",
+           "--test-layouts", "1", "--poses-per-layout", "2", "--no-progress"]
+    done = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    for split in ("train", "val", "test"):
+        with np.load(tmp_path / f"{split}.npz") as data:
+            assert data["images"].shape == (2, 39, 52, 3)
+    bad = subprocess.run(cmd[:-1] + ["--poses-per-layout", "0"], cwd=root, env=env, capture_output=True, text=True, timeout=120)
+    assert bad.returncode != 0 and "--poses-per-layout must be >= 1" in bad.stderr
