@@ -30,9 +30,12 @@ class AgentThread:
         self._thread.start()
 
     def _loop(self):
+        started = time.monotonic()
         try:
             while not self._stop.is_set():
                 if self.running.is_set():
+                    # no twin here: the robot's clock is the wall clock (as `--bridge none` does)
+                    self.vehicle.state.time_boot_ms = int((time.monotonic() - started) * 1000)
                     self.vehicle.poll(0.005)
                 else:
                     time.sleep(0.01)

@@ -54,8 +54,11 @@ def test_five_item_mission_with_pick_up_and_drop_and_no_collision(tmp_path, flee
 
 
 def test_a_person_crossing_the_path_is_avoided_and_the_mission_resumes(tmp_path, fleet_factory):
-    person = {"id": "crosser", "radius_m": 0.05, "height_m": 0.3, "speed_mps": 0.03,
-              "path": {"kind": "loop", "waypoints_m": [[1.6, 0.12], [1.6, 0.5]]}}
+    # A person edging slowly across the corridor, always on the robot's line y = 0.3 (IR sees only
+    # 7 cm ahead, so the encounter must not depend on when the mission starts; a quick crossing
+    # needs the camera detector).
+    person = {"id": "crosser", "radius_m": 0.06, "height_m": 0.3, "speed_mps": 0.01,
+              "path": {"kind": "loop", "waypoints_m": [[1.6, 0.24], [1.6, 0.36]]}}
     fleet = fleet_factory(scenario_file(tmp_path, robot_count=1, people=[person]), [1])
     items = [MissionItem.waypoint(0.6, 0.3), MissionItem.waypoint(2.6, 0.3), MissionItem.waypoint(0.6, 0.3)]
     fleet.ground.upload_mission(1, items)

@@ -192,6 +192,9 @@ def test_100k_random_and_mutated_frames_raise_nothing(fleet, key):
         mavlink.MAVLink_statustext_message(4, b"x" * 50, 0, 0),
     )]
     vehicle = agent.vehicle
+    for template in templates:  # each genuine packet once: accepted; from now on every copy is stale or forged
+        vehicle.feed(template)
+    accepted = vehicle.codec.signing_stats.accepted
     before_bad = vehicle.codec.bad_messages + vehicle.codec.signing_stats.rejected
     for i in range(100_000):
         if i % 2:
@@ -206,4 +209,4 @@ def test_100k_random_and_mutated_frames_raise_nothing(fleet, key):
         vehicle.feed(frame)
     counted = vehicle.codec.bad_messages + vehicle.codec.signing_stats.rejected - before_bad
     assert counted > 40_000
-    assert not vehicle.state.armed
+    assert vehicle.codec.signing_stats.accepted == accepted  # no mutated or random frame got through
