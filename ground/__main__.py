@@ -31,6 +31,8 @@ BENCH_SUITES: dict[str, tuple[str, str]] = {
 
 # name -> ("module:function", one-line help); the function takes argv (list[str]) and returns an exit code.
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("ground.demo:demo", "the fleet end to end: twin, agents and ground as processes, MOPFOA, live view, summary"),
+    "run": ("ground.demo:run", "attach to a running fleet (twin and agents started by hand): schedule, dispatch, watch"),
     "keygen": ("ground.keys:main", "write a new MAVLink signing key file (mode 0600)"),
     "netem": ("ground.netem:main", "run a seeded fault-injecting UDP proxy (drop, duplicate, reorder, delay, corrupt)"),
     "train": ("ground.train_dqn:main", "train a PDQN or DQN planner (presets: pdqn-general, dqn-general, paper2-dqn)"),
@@ -44,6 +46,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "vit-dataset": ("twin.vit_dataset:main", "render the obstacle detector's dataset with the twin's camera (labels from geometry)"),
     "train-vit": ("ground.train_vit:main", "train the ViT obstacle detector (or the tiny CNN baseline, --model cnn)"),
     "export-detector": ("ground.export_coop:main_detector", "export an obstacle detector to ONNX with its model card (checked, parity 1e-5)"),
+    "replay": ("ground.mcap_replay:main", "recorded runs (MCAP): info, plot, video (GIF/MP4), stream MAVLink to a GCS; salvages crashed files"),
 }
 
 
