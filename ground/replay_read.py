@@ -23,6 +23,9 @@ from typing import Any, Iterable
 from models.errors import EpuckFleetError
 
 
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
 class ReplayError(EpuckFleetError):
     """A recording cannot be read or used; names the file and says why."""
 
@@ -160,6 +163,9 @@ def read_recording(path: str | Path) -> Recording:
     damage_errors = _damage_errors()
     with stream:
         size = path.stat().st_size
+        if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            raise ReplayError(path, f"not an MCAP file: it does not start with the MCAP magic bytes ({size} bytes)")
+        stream.seek(0)
         rec = Recording(path=path, size_bytes=size)
         schemas: dict[int, Schema] = {}
         source = str(path)
