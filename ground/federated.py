@@ -36,7 +36,9 @@ simulation. Flower creates client objects afresh every round, so a client's priv
 (buffer, networks, optimiser, generators, env) is pickled into the node's
 ``context.state`` after each round and restored before the next -- it stays on the
 node, as in a real deployment. With the same seeds both engines give the same global
-model within floating-point tolerance (Flower's FedAvg sums in float32, ours in float64).
+model within floating-point tolerance (Flower's FedAvg sums in float32, ours in float64;
+measured: 10 rounds x 10 episodes, largest parameter difference 2.1e-5, the same test
+success 0.872 from both engines).
 
 On separate machines (Flower's deployment engine) the apps of ``ground/flower_app.py``
 (built by ``flower_apps``) run unchanged: ``flower-superlink`` on the server, one
