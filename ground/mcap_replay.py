@@ -24,11 +24,12 @@ from pathlib import Path
 
 from ground.replay_read import Recording, ReplayError, read_recordings, salvage_note
 
-EPILOG = """examples:
-  python -m ground replay info runs/demo/truth.mcap
-  python -m ground replay plot runs/demo/truth.mcap runs/demo/agent-*.mcap --out runs/demo/replay.png
-  python -m ground replay video runs/demo/truth.mcap runs/demo/agent-1.mcap --camera --out runs/demo/run.gif
-  python -m ground replay stream runs/demo/agent-*.mcap --to udpout:127.0.0.1:14550 --rate 10x --key fleet.key
+EPILOG = """examples (the twin writes OUT/truth.mcap; an agent writes --log, default runs/agent-ID-TIME.mcap):
+  python -m ground replay info runs/demo/twin/truth.mcap
+  python -m ground replay plot runs/demo/twin/truth.mcap runs/agent-*.mcap --out replay.png
+  python -m ground replay video runs/demo/twin/truth.mcap runs/agent-1-*.mcap --camera --out run.gif
+  python -m ground replay stream runs/agent-*.mcap --to udpout:127.0.0.1:14550 --rate 10x --key fleet.key
+  python -m ground replay live runs/demo/twin/truth.mcap runs/agent-*.mcap --wait   (Foxglove: ws://127.0.0.1:8765)
 
 Times are the recordings' log times: simulated seconds since the twin started."""
 
@@ -166,7 +167,8 @@ def _live(args) -> int:
 
     recordings = read_recordings(args.files)
     _salvage_report(recordings)
-    return serve(recordings, port=args.port, rate=args.rate)
+    return serve(recordings, port=args.port, rate=args.rate, wait_for_client=args.wait, loop=args.loop,
+                 exit_at_end=args.exit_at_end)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -240,6 +242,10 @@ def build_parser() -> argparse.ArgumentParser:
     files(p)
     p.add_argument("--port", type=int, default=8765, help="websocket port on 127.0.0.1 (default: 8765)")
     p.add_argument("--rate", default="1x", help="playback speed: 1x, 10x, a number or max (default: 1x)")
+    p.add_argument("--wait", action="store_true", help="start playing when the first client subscribes")
+    p.add_argument("--loop", action="store_true", help="play again from the start until Ctrl-C")
+    p.add_argument("--exit-at-end", action="store_true",
+                   help="stop the server after the last message (default: keep serving until Ctrl-C)")
     p.set_defaults(run=_live)
     return parser
 

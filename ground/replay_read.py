@@ -63,6 +63,7 @@ class ChannelStats:
     message_encoding: str
     schema_name: str
     schema_encoding: str
+    schema_data: bytes = b""
     count: int = 0
     first_ns: int | None = None
     last_ns: int | None = None
@@ -178,7 +179,8 @@ def read_recording(path: str | Path) -> Recording:
                     schema = schemas.get(record.schema_id)
                     rec.channels[record.id] = ChannelStats(
                         record.id, record.topic, record.message_encoding,
-                        schema.name if schema else "", schema.encoding if schema else "")
+                        schema.name if schema else "", schema.encoding if schema else "",
+                        schema.data if schema else b"")
             elif isinstance(record, Message):
                 channel = rec.channels.get(record.channel_id)
                 if channel is None:

@@ -64,6 +64,10 @@ def rebuild(message: LoggedMessage) -> tuple[mavlink.MAVLink_message, int, int]:
             value = (value or "").encode("utf-8") if isinstance(value, str) else bytes(value or b"")
         elif value is None:  # non-finite floats are logged as null
             value = [math.nan] * length if length else math.nan
+        elif length and isinstance(value, str):  # a uint8_t[] the sender filled with bytes is logged as text
+            value = list(value.encode("utf-8").ljust(length, b"\0")[:length])
+        elif length and isinstance(value, list):
+            value = [math.nan if v is None else v for v in value]
         kwargs[fname] = value
     try:
         built = cls(**kwargs)

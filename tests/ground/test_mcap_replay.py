@@ -59,6 +59,11 @@ def _write_agent_log(path: Path, robot_id: int, offset_s: float, seconds: float 
         x, y = 0.1 + 0.02 * k, 0.1 + 0.01 * robot_id
         tx(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GROUND_ROVER, mavlink.MAV_AUTOPILOT_GENERIC, 0, k, 4, 3))
         tx(mavlink.MAVLink_local_position_ned_message(int(t * 1000), y, x, 0.0, 0.0, 0.2, 0.0))
+        tx(mavlink.MAVLink_attitude_message(int(t * 1000), 0.0, 0.0, 1.2, 0.0, 0.0, -0.1))
+        tx(mavlink.MAVLink_sys_status_message(3, 3, 3, 0, 3900, -1, 90 - k, 0, 0, 0, 0, 0, 0))
+        if k == 0:
+            tx(mavlink.MAVLink_autopilot_version_message(4 | 8192 | 256, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
+                                                         robot_id))
         tx(mavlink.MAVLink_battery_status_message(0, 0, 0, 30, [3900] + [65535] * 9, -1, -1, -1, 90 - k, 0, 0,
                                                   [0] * 4, 0, 0))
         if k % 5 == 0:
@@ -246,3 +251,79 @@ def test_errors_name_the_file_and_exit_non_zero(truth, tmp_path, capsys):
     assert str(truth) in err and "no logged MAVLink telemetry" in err and "UNSIGNED" in err
     assert ground_main(["replay", "stream", str(truth), "--rate", "fast"]) == 2
     assert "--rate" in capsys.readouterr().err
+
+
+def _ws_frame(sock: socket.socket, buffer: bytearray) -> tuple[int, bytes]:
+    """One websocket frame from the server (unmasked): (opcode, payload); ``buffer`` holds bytes read ahead."""
+    def exact(n: int) -> bytes:
+        while len(buffer) < n:
+            chunk = sock.recv(65536)
+            assert chunk, "server closed the websocket"
+            buffer.extend(chunk)
+        data = bytes(buffer[:n])
+        del buffer[:n]
+        return data
+
+    head = exact(2)
+    length = head[1] & 0x7F
+    if length == 126:
+        length = int.from_bytes(exact(2), "big")
+    elif length == 127:
+        length = int.from_bytes(exact(8), "big")
+    return head[0] & 0x0F, exact(length)
+
+
+def _ws_send_text(sock: socket.socket, text: str) -> None:
+    payload, mask = text.encode(), os.urandom(4)
+    header = bytes([0x81, 0x80 | 126]) + len(payload).to_bytes(2, "big") if len(payload) >= 126 else bytes([0x81, 0x80 | len(payload)])
+    sock.sendall(header + mask + bytes(b ^ mask[i % 4] for i, b in enumerate(payload)))
+
+
+def test_live_foxglove_view_on_localhost(agents):
+    pytest.importorskip("foxglove", reason="optional: pip install foxglove-sdk")
+    import base64
+
+    from ground.replay_live import serve
+
+    files, written = agents
+    ready, stop = threading.Event(), threading.Event()
+    port: list[int] = []
+    server = threading.Thread(target=serve, args=([read_recording(files[3]), read_recording(files[4])],),
+                              kwargs={"port": 0, "rate": "max", "wait_for_client": True, "stop": stop,
+                                      "on_ready": lambda p: (port.append(p), ready.set())})
+    server.start()
+    try:
+        assert ready.wait(10)
+        sock = socket.create_connection(("127.0.0.1", port[0]), timeout=10)
+        key = base64.b64encode(os.urandom(16)).decode()
+        sock.sendall((f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port[0]}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+                      f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
+                      "Sec-WebSocket-Protocol: foxglove.sdk.v1\r\n\r\n").encode())
+        response = b""
+        while b"\r\n\r\n" not in response:
+            response += sock.recv(4096)
+        assert b" 101 " in response.split(b"\r\n")[0]
+        buffer = bytearray(response.split(b"\r\n\r\n", 1)[1])
+        advertised = {}
+        while "/agent-3/robot/pose" not in advertised or "/agent-4/robot/camera" not in advertised:
+            opcode, payload = _ws_frame(sock, buffer)
+            if opcode == 1:
+                message = json.loads(payload)
+                if message.get("op") == "advertise":
+                    advertised.update({c["topic"]: c for c in message["channels"]})
+        assert advertised["/agent-3/robot/pose"]["schemaName"] == "foxglove.PoseInFrame"
+        assert advertised["/agent-4/robot/camera"]["schemaName"] == "foxglove.CompressedImage"
+        assert advertised["/agent-3/mavlink/tx/HEARTBEAT"]["encoding"] == "json"
+        pose = advertised["/agent-3/robot/pose"]["id"]
+        _ws_send_text(sock, json.dumps({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": pose}]}))
+        poses = []
+        while len(poses) < written[3][1]["/robot/pose"]:
+            opcode, payload = _ws_frame(sock, buffer)
+            if opcode == 2 and payload[0] == 1:  # MessageData: op, subscription id u32, log time u64, payload
+                assert int.from_bytes(payload[1:5], "little") == 7
+                poses.append(json.loads(payload[13:]))
+        assert poses[0]["pose"]["position"]["x"] == pytest.approx(0.1)
+        sock.close()
+    finally:
+        stop.set()
+        server.join(10)
