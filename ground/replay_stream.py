@@ -12,12 +12,14 @@ time (``max``: no waiting).
 from __future__ import annotations
 
 import math
+import re
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable
 
+from models.fleet import AGENT_COMPONENT_ID
 from models.mavlink_io import MavCodec, UdpEndpoint, mavlink, parse_url
 from ground.replay_read import LoggedMessage, Recording, ReplayError, merged_messages
 
@@ -25,6 +27,7 @@ if TYPE_CHECKING:
     from models.signing import SigningKey
 
 TX_PREFIX = "/mavlink/tx/"
+_AGENT_LIBRARY = re.compile(r"agent (\d+)\s*$")
 # name -> class, after models.mavlink_io registered its extension fields (mission ids)
 _CLASSES: dict[str, type] = {cls.msgname: cls for cls in mavlink.mavlink_map.values()}
 
@@ -43,8 +46,18 @@ def parse_rate(text: str) -> float:
     return rate
 
 
-def rebuild(message: LoggedMessage) -> tuple[mavlink.MAVLink_message, int, int]:
-    """The pymavlink message a ``/mavlink/tx/<NAME>`` record was logged from, and its (system, component)."""
+def file_sender(rec: Recording) -> tuple[int, int] | None:
+    """(system, component) of the agent that wrote ``rec``, from its header ``epuck-fleet agent N``."""
+    match = _AGENT_LIBRARY.search(rec.library)
+    return (int(match.group(1)), AGENT_COMPONENT_ID) if match else None
+
+
+def rebuild(message: LoggedMessage, sender: tuple[int, int] | None = None) -> tuple[mavlink.MAVLink_message, int, int]:
+    """The pymavlink message a ``/mavlink/tx/<NAME>`` record was logged from, and its (system, component).
+
+    A logged ``system_id`` of 0 (no sender has it: the agent's log hook can run before its codec
+    stamps the header) is replaced by ``sender``, the file's own robot.
+    """
     name = message.topic[len(TX_PREFIX):] if message.topic.startswith(TX_PREFIX) else message.schema_name.removeprefix("mavlink.")
     cls = _CLASSES.get(name)
     if cls is None:
@@ -57,6 +70,11 @@ def rebuild(message: LoggedMessage) -> tuple[mavlink.MAVLink_message, int, int]:
         component_id = int(fields["component_id"])
     except (KeyError, TypeError, ValueError):
         raise ReplayError(message.source, f"{message.topic} at {message.log_time_s:.3f} s: no system_id/component_id") from None
+    if system_id == 0:
+        if sender is None:
+            raise ReplayError(message.source, f"{message.topic} at {message.log_time_s:.3f} s: logged system id 0 and "
+                                              "the file does not say which robot wrote it")
+        system_id, component_id = sender
     kwargs = {}
     for fname, ftype, length in zip(cls.fieldnames, cls.fieldtypes, cls.array_lengths):
         value = fields.get(fname, 0)
@@ -95,7 +113,8 @@ def stream_telemetry(recordings: list[Recording], to_url: str, rate: float, key:
     if not messages:
         names = ", ".join(str(r.path) for r in recordings)
         raise ReplayError(names, f"no logged MAVLink telemetry (no {TX_PREFIX}* topics): stream needs an agent's MCAP log")
-    packets = [rebuild(m) for m in messages]  # fail before sending anything
+    senders = {str(r.path): file_sender(r) for r in recordings}
+    packets = [rebuild(m, senders[m.source]) for m in messages]  # fail before sending anything
     codecs: dict[tuple[int, int], MavCodec] = {}
     result = StreamResult(signed=key is not None)
     t0_ns = messages[0].log_time_ns
@@ -114,7 +133,9 @@ def stream_telemetry(recordings: list[Recording], to_url: str, rate: float, key:
                         sleep(wait_s)
                 codec = codecs.get((system_id, component_id))
                 if codec is None:
-                    codec = codecs[(system_id, component_id)] = MavCodec(system_id, component_id, key=key)
+                    # link id = system id, as the agents sign (models.signing keeps one timestamp per link)
+                    codec = codecs[(system_id, component_id)] = MavCodec(system_id, component_id, key=key,
+                                                                         link_id=system_id)
                 endpoint.send(codec.pack(message))
                 result.sent += 1
                 result.by_system[system_id] = result.by_system.get(system_id, 0) + 1

@@ -40,8 +40,12 @@ def truth(tmp_path_factory) -> Path:
     return out / "truth.mcap"
 
 
-def _write_agent_log(path: Path, robot_id: int, offset_s: float, seconds: float = 2.0):
-    """An agent log with real packed messages; returns (expected wire bytes of every tx in order, counts per topic)."""
+def _write_agent_log(path: Path, robot_id: int, offset_s: float, seconds: float = 2.0, log_before_pack: bool = False):
+    """An agent log with real packed messages; returns (expected wire bytes of every tx in order, counts per topic).
+
+    ``log_before_pack`` logs each message as the agent's vehicle does, before its codec stamps the
+    header: the logged ``system_id`` is then 0 and the replay takes the robot from the file's header.
+    """
     codec = MavCodec(robot_id, 1)
     wire: list[tuple[int, bytes]] = []  # (log time ns, packed bytes) of every tx message
     counts: dict[str, int] = {}
@@ -49,8 +53,11 @@ def _write_agent_log(path: Path, robot_id: int, offset_s: float, seconds: float 
     jpeg = cv2.imencode(".jpg", np.full((39, 52, 3), 40 * robot_id, np.uint8))[1].tobytes()
 
     def tx(message) -> None:
+        if log_before_pack:
+            log.mavlink("tx", message)
         wire.append((log.now_ns, codec.pack(message)))
-        log.mavlink("tx", message)
+        if not log_before_pack:
+            log.mavlink("tx", message)
         counts[f"/mavlink/tx/{message.get_type()}"] = counts.get(f"/mavlink/tx/{message.get_type()}", 0) + 1
 
     for k in range(int(seconds * 10)):
@@ -87,7 +94,8 @@ def _write_agent_log(path: Path, robot_id: int, offset_s: float, seconds: float 
 def agents(tmp_path_factory):
     out = tmp_path_factory.mktemp("agents")
     files = {rid: out / f"agent-{rid}.mcap" for rid in (3, 4)}
-    written = {rid: _write_agent_log(path, rid, offset_s=0.05 * (rid - 3)) for rid, path in files.items()}
+    written = {rid: _write_agent_log(path, rid, offset_s=0.05 * (rid - 3), log_before_pack=rid == 4)
+               for rid, path in files.items()}
     return files, written
 
 
