@@ -50,6 +50,7 @@ GRIPPER_WAIT_S = 1.0
 CHARGE_WAIT_S = 2.0
 BACKOFF_AFTER_S = 1.0  # an emergency stop longer than this backs the robot off
 BACKOFF_S = 0.5
+SERVICE_MARGIN_S = 0.25  # hold a little past the service time, so the hold is complete whatever the tick phase
 
 
 @dataclass
@@ -86,6 +87,7 @@ class AgentCore:
         self._gripper_result: int | None = None
         self._pullover: tuple[float, float] | None = None
         self._neighbours: dict[int, tuple[float, float]] = {}
+        self._moving_neighbours: set[int] = set()
         self._logged_mode = vehicle.state.mode
         self._backoff_until_s = -math.inf
         self.mode_redock = False
@@ -149,12 +151,27 @@ class AgentCore:
     def _fresh_neighbours(self) -> dict[int, tuple[float, float]]:
         """Neighbours' positions now: relayed positions at most 1.5 s old (robot time), extrapolated."""
         out = {}
+        self._moving_neighbours = set()
         for n in self.vehicle.neighbours.values():
             age = self.now_s - n.time_boot_ms / 1000.0
             if -1.0 <= age <= 1.5 and self.now_wall - n.seen_s < 5.0:
                 age = max(age, 0.0)
                 out[n.system_id] = (n.x_m + n.vx_mps * age, n.y_m + n.vy_mps * age)
+                if math.hypot(n.vx_mps, n.vy_mps) > 0.01:
+                    self._moving_neighbours.add(n.system_id)
         return out
+
+    def _free_reachable_charger(self, taken_index: int) -> int | None:
+        """Another charger that is free and reachable with the reserve left, nearest first."""
+        here = self.pose[:2]
+        options = []
+        for index, charger in enumerate(self.scenario.chargers):
+            if index == taken_index or self._pad_taken(index):
+                continue
+            needed = self.battery.needed_j(here, [], 0.0, charger.pose.xy)
+            if not self.battery.must_charge(needed):
+                options.append((self.battery.distance_m(here, charger.pose.xy), index))
+        return min(options)[1] if options else None
 
     def _pad_taken(self, index: int) -> bool:
         charger = self.scenario.chargers[index]
@@ -287,8 +304,8 @@ class AgentCore:
 
         Returns True while yielding (the caller then uses ``self._yield_command``).
         """
-        others = {nid: xy for nid, xy in self._neighbours.items()
-                  if nid < self.robot.id and math.dist(xy, (x, y)) < YIELD_DISTANCE_M}
+        others = {nid: xy for nid, xy in self._neighbours.items()  # a parked or charging robot is an obstacle, not traffic
+                  if nid < self.robot.id and nid in self._moving_neighbours and math.dist(xy, (x, y)) < YIELD_DISTANCE_M}
         if not others:
             if self._pullover is not None:
                 self._event("right of way given: continuing")
@@ -335,12 +352,23 @@ class AgentCore:
         mode = self.mode
         mission = self.vehicle.mission
         items = self._items()
+        if mode == AgentMode.READY and self.vehicle.state.armed and math.isfinite(self.battery.soc_frac):
+            home = self._charger_xy(self._home_index())
+            if math.dist((x, y), home) > 0.05:
+                needed = self.battery.needed_j((x, y), [], 0.0, home) + 60.0 * self.battery.idle_w
+                if self.battery.must_charge(needed):  # waiting here would strand it: go home and charge
+                    self._go_charge(self._home_index(), self.battery.config.target_frac, after="ready", why="idle, battery low")
+            return 0.0, 0.0, None
         if mode in (AgentMode.BOOT, AgentMode.IDLE, AgentMode.READY, AgentMode.FAILSAFE_HOLD, AgentMode.DEPLETED):
             return 0.0, 0.0, None
         if mode == AgentMode.NAVIGATING:
             if mission.current >= len(items):
                 self._say(mavlink.MAV_SEVERITY_INFO, f"mission {mission.mission_id} complete")
-                self._set_mode(AgentMode.READY, "mission complete")
+                if self.battery.soc_frac < self.battery.config.topup_below_frac:
+                    self._go_charge(self._home_index(), self.battery.config.target_frac, after="ready",
+                                    why="mission complete, battery low")
+                else:
+                    self._set_mode(AgentMode.READY, "mission complete")
                 return 0.0, 0.0, None
             item = items[mission.current]
             if item.command == mavlink.MAV_CMD_NAV_WAYPOINT:
@@ -378,7 +406,7 @@ class AgentCore:
                               f"{'failed' if self._gripper_result is not None else 'gave no answer'}")
                 self._finish_item()
                 return 0.0, 0.0, None
-            if self.now_s - self._phase_started_s >= item.param1:
+            if self.now_s - self._phase_started_s >= item.param1 + SERVICE_MARGIN_S:
                 self._finish_item()
                 self._maybe_topup()
             return 0.0, 0.0, None
@@ -387,6 +415,14 @@ class AgentCore:
             pad = self._charger_xy(index)
             if mode == AgentMode.RETURNING:
                 taken = self._pad_taken(index)
+                if taken and self._after_charge in ("resume", "ready"):
+                    other = self._free_reachable_charger(index)
+                    if other is not None:
+                        self._charger = index = other
+                        pad = self._charger_xy(index)
+                        self.nav.leg = None
+                        self._event(f"charger taken: going to {self.scenario.chargers[other].id} instead")
+                        taken = False
                 if taken and math.dist((x, y), pad) < STANDOFF_M + 0.03:
                     return 0.0, 0.0, None  # wait our turn at the standoff
                 left, right, arrived = self._drive_leg(pad, tolerance=STANDOFF_M if taken else 0.03)
@@ -460,15 +496,19 @@ class AgentCore:
         return points, service
 
     def _battery_low(self, item_index: int) -> bool:
-        points, service = self._remaining(item_index)
+        """Turn back now if going on to item ``item_index`` would leave too little to reach a charger."""
+        if self.battery.soc_frac >= 0.97:
+            return False  # full: nothing to gain by charging first
+        item = self._items()[item_index]
+        point = (item.x_m, item.y_m)
         index = self._charger_for_return()
-        needed = self.battery.needed_j(self.pose[:2], points, service, self._charger_xy(index))
+        needed = self.battery.needed_j(self.pose[:2], [point], item.param1, self._charger_xy(index))
         if not self.battery.must_charge(needed):
             return False
         self.counters.battery_returns += 1
         self._resume_item = item_index
-        self._say(mavlink.MAV_SEVERITY_WARNING, f"battery {self.battery.soc_frac:.0%}: {needed:.0f} J needed to finish; "
-                  f"charging first")
+        self._say(mavlink.MAV_SEVERITY_WARNING, f"battery {self.battery.soc_frac:.0%}: item {item_index} and the way "
+                  f"to a charger need {needed:.0f} J; charging first")
         self._go_charge(index, self._needed_target(item_index), after="resume", why="battery low")
         return True
 
@@ -481,7 +521,9 @@ class AgentCore:
         needed = self.battery.needed_j(pad, points, service, pad)
         config = self.battery.config
         wanted = needed / self.battery.capacity_j + config.reserve_frac + 0.10
-        return min(config.target_frac, max(wanted, self.battery.soc_frac + 0.02))
+        # the battery-sparing window unless the rest of the mission needs more (then as much as it needs)
+        return min(1.0, max(min(config.target_frac, wanted) if wanted <= config.target_frac else wanted,
+                            self.battery.soc_frac + 0.02))
 
     def _maybe_topup(self) -> None:
         config = self.battery.config

@@ -137,9 +137,10 @@ class VehicleEndpoint:
 
     def _send(self, message) -> None:
         self.counters.sent += 1
+        data = self.codec.pack(message)  # packing sets the header (our system id), so log after it
         if self.log_hook is not None:
             self.log_hook("tx", message)
-        self.endpoint.send(self.codec.pack(message), self._gcs_address)
+        self.endpoint.send(data, self._gcs_address)
 
     def statustext(self, severity: int, text: str) -> None:
         """Send a ``STATUSTEXT``; texts over 50 characters go in numbered chunks (MAVLink 2)."""

@@ -78,16 +78,19 @@ def cmd_serve(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     bridge_config = BridgeConfig(host=args.host, base_port=args.bridge_port, link_timeout_s=args.link_timeout_s,
                                  speed=args.speed, wait_for_all=args.wait_for_agents)
-    stop = {"now": False}
+    stop = {"now": False, "bridge": None}
 
     def _stop(signum, frame):  # noqa: ARG001 - signal handler signature
         stop["now"] = True
+        if stop["bridge"] is not None:
+            stop["bridge"].stopping = True
 
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
     wall_start = time.perf_counter()
     with World(scenario, config) as world, LockstepBridge(world, bridge_config) as bridge, \
             TruthRecorder(out / "truth.mcap", world) as recorder:
+        stop["bridge"] = bridge
         bridge.say = lambda text: (print(f"twin: {text}", file=sys.stderr, flush=True), recorder.log(3, text))
         for robot in scenario.robots:
             print(f"twin: robot {robot.id} bridge on udpout:{args.host}:{bridge.ports[robot.id]}", file=sys.stderr)

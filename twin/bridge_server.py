@@ -81,6 +81,7 @@ class LockstepBridge:
         self._pace_anchor: tuple[float, float] | None = None  # (sim s, wall s)
         self._last_sent: dict[int, bytes] = {}
         self.ticks_waited_s = 0.0
+        self.stopping = False  # set by a signal handler: stop waiting for answers and return
 
     @property
     def ports(self) -> dict[int, int]:
@@ -189,6 +190,8 @@ class LockstepBridge:
         waited_from = time.monotonic()
         if cfg.wait_for_all and world.tick == 0:
             while not all(link.joined for link in self.links.values()):
+                if self.stopping:
+                    return
                 self._wait(cfg.resend_interval_s)
                 self.send_tick()  # also reaches agents heard for the first time
         last_send = time.monotonic()
@@ -203,6 +206,8 @@ class LockstepBridge:
                     self.say(f"robot {link.robot_id} disconnected: no answer for {cfg.link_timeout_s:g} s "
                              f"(wall clock) at t={world.sim_time_s:.2f} s; its motors are stopped, the others go on")
             waiting = [l for l in waiting if l.connected]
+            if self.stopping:
+                return
             if not any(l.joined and l.connected for l in self.links.values()):
                 self._pace(free_run=True)
                 break

@@ -1,0 +1,252 @@
+"""``python -m ground demo`` and ``python -m ground run``: the fleet end to end.
+
+``demo`` starts the twin, one agent per robot and the ground station as separate OS
+processes (the ground is this process), generates a signing key for the run, schedules
+the scenario's tasks with MOPFOA, uploads the missions, arms and starts the robots, shows
+a live fleet view, and when every mission is done (or at the timeout) shuts everything
+down in order and writes a summary computed from the twin's ground truth, with plots.
+A child that dies is reported with the path to its log and the demo exits non-zero.
+
+``run`` is the same ground station attached to a fleet it did not start: the twin and the
+agents are started by hand (see the README), possibly on other machines.
+
+The demo shrinks every battery to ``--battery-wh`` (default 0.05 Wh; a real e-puck has
+5 Wh) so that charging shows within a few minutes: the schedule then contains charge
+stops and the agents' battery managers send robots to charge.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+from models.fleet import AgentMode
+from models.scenario import load_scenario
+from models.signing import SigningKey
+
+from ground.fleet_link import FleetLink
+from ground.procs import FleetProcesses, ProcessError
+
+
+class FleetView:
+    """A live table on a terminal; plain status lines otherwise."""
+
+    def __init__(self, link: FleetLink, robot_ids: list[int], totals: dict[int, int], scenario) -> None:
+        self.link, self.robot_ids, self.totals, self.scenario = link, robot_ids, totals, scenario
+        self.tty = sys.stdout.isatty()
+        self._live = None
+        self._last_line = 0.0
+        self.warnings: dict[int, str] = {}
+        if self.tty:
+            from rich.live import Live
+
+            self._live = Live(self._table(), refresh_per_second=4, transient=False)
+            self._live.__enter__()
+
+    def _row(self, rid: int) -> list[str]:
+        s = self.link.status(rid)
+        done = len(s.items_reached)
+        charger = ""
+        if s.mode in (AgentMode.RETURNING, AgentMode.DOCKING, AgentMode.CHARGING):
+            near = min(self.scenario.chargers, key=lambda c: math.dist(c.pose.xy, (s.x_m, s.y_m))) if math.isfinite(s.x_m) else None
+            charger = near.id if near else ""
+        return [str(rid), s.mode.label + (" (lost)" if s.lost else ""), f"{s.battery_frac:.0%}" if math.isfinite(s.battery_frac) else "?",
+                f"{done}/{self.totals.get(rid, 0)}", charger, f"{s.time_boot_ms / 1000:.0f}", self.warnings.get(rid, "")]
+
+    def _table(self):
+        from rich.table import Table
+
+        table = Table(title="epuck-fleet", expand=False)
+        for name in ("robot", "state", "battery", "items", "charger", "sim s", "last warning"):
+            table.add_column(name)
+        for rid in self.robot_ids:
+            try:
+                table.add_row(*self._row(rid))
+            except Exception:  # noqa: BLE001 - a robot not heard from yet
+                table.add_row(str(rid), "not heard", "", "", "", "", "")
+        return table
+
+    def note(self, robot_id: int, text: str) -> None:
+        lowered = text.lower()
+        if any(word in lowered for word in ("warning", "refused", "fail", "battery", "lost", "emergency", "blocked")):
+            self.warnings[robot_id] = text[:60]
+
+    def update(self) -> None:
+        if self._live is not None:
+            self._live.update(self._table())
+        elif time.monotonic() - self._last_line > 5.0:
+            self._last_line = time.monotonic()
+            print("  ".join(" ".join(self._row(rid)[:5]) for rid in self.robot_ids), flush=True)
+
+    def close(self) -> None:
+        if self._live is not None:
+            self._live.update(self._table())
+            self._live.__exit__(None, None, None)
+            self._live = None
+
+
+def _all_done(link: FleetLink, totals: dict[int, int]) -> bool:
+    for rid, total in totals.items():
+        s = link.status(rid)
+        if total and not (len(s.items_reached) >= total and s.mission_seq == total - 1):
+            return False
+    return True
+
+
+def operate(link: FleetLink, scenario, robot_ids: list[int], plan, timeout_s: float, check=lambda: None,
+            view: FleetView | None = None) -> bool:
+    """Upload, arm, start; watch until every mission is done. True when all finished."""
+    totals = {rid: len(plan.items.get(rid, [])) for rid in robot_ids}
+    for rid in robot_ids:
+        if totals[rid]:
+            link.upload_mission(rid, plan.items[rid])
+    for rid in robot_ids:
+        if totals[rid]:
+            link.arm(rid)
+    for rid in robot_ids:
+        if totals[rid]:
+            link.start_mission(rid)
+    view = view or FleetView(link, robot_ids, totals, scenario)
+    view.totals = totals
+    deadline = time.monotonic() + timeout_s
+    try:
+        while time.monotonic() < deadline:
+            check()
+            view.update()
+            if _all_done(link, totals):
+                return True
+            time.sleep(0.1)
+        return False
+    finally:
+        view.close()
+
+
+def _demo_scenario(name: str, robots: int, battery_wh: float, out: Path) -> Path:
+    scenario = load_scenario(name)
+    document = json.loads(json.dumps(scenario.document))
+    document["robots"] = document["robots"][:robots]
+    if battery_wh > 0:
+        for robot in document["robots"]:
+            robot["battery_wh"] = battery_wh
+    path = out / "scenario.yaml"
+    path.write_text(yaml.safe_dump(document, sort_keys=False))
+    load_scenario(path)
+    return path
+
+
+def demo(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="python -m ground demo", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--scenario", default="warehouse", help="shipped name or file (default: %(default)s)")
+    parser.add_argument("--robots", type=int, default=3, help="how many of the scenario's robots (default: %(default)s)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the twin and the scheduler (default: %(default)s)")
+    parser.add_argument("--out", type=Path, default=None, help="run folder (default: runs/demo-SCENARIO-TIME)")
+    parser.add_argument("--battery-wh", type=float, default=0.05,
+                        help="battery capacity for every robot, to see charging in minutes; 0 keeps the scenario's "
+                             "(default: %(default)s)")
+    parser.add_argument("--algorithm", default="mopfoa", help="scheduler (default: %(default)s)")
+    parser.add_argument("--budget", type=int, default=2000, help="scheduler evaluations (default: %(default)s)")
+    parser.add_argument("--timeout-s", type=float, default=170.0, help="wall-clock limit for the missions (default: %(default)s)")
+    args = parser.parse_args(argv)
+    from ground.dispatch import plan_fleet
+    from ground.summary import build_summary, plot_paths, plot_soc, read_truth
+
+    started = time.monotonic()
+    out = args.out or Path("runs") / f"demo-{args.scenario}-{time.strftime('%Y%m%d-%H%M%S')}"
+    out.mkdir(parents=True, exist_ok=True)
+    key_path = out / "fleet.key"
+    key = SigningKey.generate()
+    key.save(key_path, overwrite=True)
+    key = SigningKey.load(key_path)
+    scenario_path = _demo_scenario(args.scenario, args.robots, args.battery_wh, out)
+    scenario = load_scenario(scenario_path)
+    robot_ids = [r.id for r in scenario.robots]
+    print(f"demo: {scenario.name}, {len(robot_ids)} robots, run folder {out}, signing key {key.fingerprint()}", flush=True)
+    plan = plan_fleet(scenario, args.algorithm, args.budget, args.seed)
+    for line in plan.describe(scenario):
+        print("demo: " + line, flush=True)
+    ok = False
+    exit_code = 0
+    with FleetLink(key, host="127.0.0.1", port=0) as link:
+        procs = FleetProcesses(str(scenario_path), robot_ids, link.port, key_path, out,
+                               twin_args=["--seed", str(args.seed)])
+        view = None
+        try:
+            procs.start()
+            link.wait_for_robots(robot_ids, timeout_s=60)
+            view = FleetView(link, robot_ids, {}, scenario)
+            link.on_event = lambda rid, text: view.note(rid, text)
+            ok = operate(link, scenario, robot_ids, plan, args.timeout_s, procs.check, view)
+        except ProcessError as error:
+            print(f"demo: error: {error}", file=sys.stderr)
+            exit_code = 3
+        except KeyboardInterrupt:
+            print("demo: interrupted; shutting down", file=sys.stderr)
+            exit_code = 130
+        finally:
+            if view is not None:
+                view.close()
+            report = procs.stop()
+    if report is None:
+        print(f"demo: the twin wrote no report; see {out / 'twin.log'}", file=sys.stderr)
+        return exit_code or 3
+    wall = time.monotonic() - started
+    truth = out / "twin" / "truth.mcap"
+    summary = build_summary(report, truth, {"wall_time_s": round(wall, 2), "missions_finished": ok,
+                                            "scheduler": plan.algorithm, "chosen_objectives": plan.front[plan.chosen].tolist()})
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    poses, battery = read_truth(truth)
+    plot_paths(scenario, poses, out / "paths.png")
+    plot_soc(battery, out / "soc.png")
+    from ground.scheduling.plotting import plot_front
+
+    plot_front(plan.front, plan.chosen, out / "front.png", title=f"{plan.algorithm} on {scenario.name}")
+    print(f"\ntasks {summary['tasks_completed']}/{summary['tasks_total']} (success {summary['success_rate']:.0%}), "
+          f"path {summary['path_length_m']:.1f} m, energy {summary['energy_j']:.0f} J, idle {summary['idle_time_s']:.0f} s, "
+          f"charged {summary['charge_time_s']:.0f} s ({summary['charge_cost']:.6f} {summary['currency'] or ''}) by robots "
+          f"{', '.join(summary['robots_that_charged']) or 'none'}\ncollisions static {summary['collisions_static']} robot "
+          f"{summary['collisions_robot']} person {summary['collisions_person']}, depletions {summary['battery_depletions']}, "
+          f"sim {summary['sim_time_s']:.0f} s in {wall:.0f} s wall (rtf {report['rtf']})")
+    print(f"summary {out / 'summary.json'}; plots {out / 'paths.png'}, {out / 'soc.png'}, {out / 'front.png'}")
+    if exit_code:
+        return exit_code
+    return 0 if ok else 1
+
+
+def run(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="python -m ground run",
+                                     description="Attach the ground station to a running fleet (twin and agents started by "
+                                                 "hand), schedule the scenario's tasks, dispatch, and watch.")
+    parser.add_argument("--scenario", required=True, help="the scenario the twin and agents run")
+    parser.add_argument("--key", help="signing key file shared with the agents")
+    parser.add_argument("--insecure", action="store_true", help="unsigned fleet link (prints a warning)")
+    parser.add_argument("--host", default="0.0.0.0", help="address to listen on (default: %(default)s)")
+    parser.add_argument("--port", type=int, default=14550, help="GCS UDP port (default: %(default)s)")
+    parser.add_argument("--robots", help="comma-separated robot ids to wait for (default: all in the scenario)")
+    parser.add_argument("--algorithm", default="mopfoa")
+    parser.add_argument("--budget", type=int, default=2000)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--timeout-s", type=float, default=600.0)
+    args = parser.parse_args(argv)
+    from ground.dispatch import plan_fleet
+    from ground.keys import load_key_or_insecure
+
+    key = load_key_or_insecure(args.key, args.insecure, "ground")
+    scenario = load_scenario(args.scenario)
+    robot_ids = [int(r) for r in args.robots.split(",")] if args.robots else [r.id for r in scenario.robots]
+    scenario = scenario.with_robots(len(scenario.robots)) if not args.robots else scenario
+    plan = plan_fleet(scenario, args.algorithm, args.budget, args.seed)
+    for line in plan.describe(scenario):
+        print("ground: " + line, flush=True)
+    with FleetLink(key, host=args.host, port=args.port) as link:
+        print(f"ground: listening on udp {args.host}:{link.port}; waiting for robots {robot_ids}", flush=True)
+        link.wait_for_robots(robot_ids, timeout_s=120)
+        ok = operate(link, scenario, robot_ids, plan, args.timeout_s)
+    print("ground: every mission finished" if ok else "ground: timed out before every mission finished")
+    return 0 if ok else 1

@@ -1,0 +1,56 @@
+"""From a scenario to one mission per robot: schedule with MOPFOA (or a baseline), pick a
+schedule from the Pareto front (knee point, or user weights), turn it into mission items."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from models.mission_items import MissionItem
+from models.scenario import Scenario
+
+from ground.scheduling.algorithms import ALGORITHMS, DEFAULT_BUDGET, DEFAULT_POPULATION
+from ground.scheduling.decoder import OBJECTIVES, Schedule, schedule_of
+from ground.scheduling.energy import EnergyModel
+from ground.scheduling.instance import Instance
+from ground.scheduling.missions import mission_items
+from ground.scheduling.mopfoa import initial_population
+from ground.scheduling.problem import Evaluator
+from ground.scheduling.recharge import RechargePolicy
+from ground.scheduling.selection import by_weights, knee
+
+
+@dataclass
+class FleetPlan:
+    algorithm: str
+    front: np.ndarray  # [n, 4] objectives of the feasible front (or the least infeasible)
+    chosen: int
+    schedule: Schedule
+    items: dict[int, list[MissionItem]]  # robot id -> mission
+    evaluations: int
+    time_s: float
+
+    def describe(self, scenario: Scenario) -> list[str]:
+        lines = [f"{self.algorithm}: {self.evaluations} evaluations in {self.time_s:.2f} s, front of {len(self.front)}; "
+                 f"chosen: " + ", ".join(f"{n} {v:.1f}" for n, v in zip(OBJECTIVES, self.front[self.chosen]))]
+        for plan in self.schedule.plans:
+            robot = scenario.robots[plan.robot]
+            lines.append(f"  robot {robot.id}: {len(plan.jobs)} tasks, {len(plan.charge_stops)} charging stops, "
+                         f"{len(self.items[robot.id])} mission items")
+        return lines
+
+
+def plan_fleet(scenario: Scenario, algorithm: str = "mopfoa", budget: int = DEFAULT_BUDGET, seed: int = 0,
+               weights: list[float] | None = None, energy: EnergyModel | None = None,
+               policy: RechargePolicy | None = None) -> FleetPlan:
+    energy = energy or EnergyModel.from_constants()
+    policy = policy or RechargePolicy()
+    inst = Instance.from_scenario(scenario, energy)
+    X0 = initial_population(inst.n_var, DEFAULT_POPULATION, seed)
+    result = ALGORITHMS[algorithm](Evaluator(inst, policy, budget=budget), X0, budget, seed)
+    feasible = result.CV <= 1e-9
+    F, X = (result.F[feasible], result.X[feasible]) if feasible.any() else (result.F, result.X)
+    chosen = by_weights(F, weights) if weights else knee(F)
+    schedule = schedule_of(inst, X[chosen], policy)
+    return FleetPlan(algorithm, F, int(chosen), schedule, mission_items(inst, schedule), result.n_eval, result.time_s)

@@ -1,0 +1,128 @@
+"""A run's summary and plots, computed from the twin's ground truth (report + truth.mcap).
+
+Idle time: per robot, the time it stood still (under 1 cm/s) and was not charging,
+summed over robots. Paths and state of charge come from ``/truth/pose/robot/<id>`` and
+``/truth/battery/<id>``; nothing an agent reported is used.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import defaultdict
+from pathlib import Path
+
+from mcap.reader import make_reader
+
+from models.scenario import Scenario
+
+IDLE_SPEED_MPS = 0.01
+SUMMARY_KEYS = ("tasks_completed", "tasks_total", "success_rate", "path_length_m", "energy_j", "idle_time_s",
+                "collisions_static", "collisions_robot", "collisions_person", "battery_depletions", "sim_time_s",
+                "wall_time_s", "rtf")
+
+
+def read_truth(path: Path) -> tuple[dict[int, list[tuple[float, float, float]]], dict[int, list[tuple[float, float, bool]]]]:
+    """(robot id -> [(t s, x, y)], robot id -> [(t s, soc, charging)]) from a truth.mcap."""
+    poses: dict[int, list] = defaultdict(list)
+    battery: dict[int, list] = defaultdict(list)
+    with open(path, "rb") as stream:
+        for _, channel, message in make_reader(stream).iter_messages():
+            topic = channel.topic
+            if topic.startswith("/truth/pose/robot/"):
+                data = json.loads(message.data)
+                p = data["pose"]["position"]
+                poses[int(topic.rsplit("/", 1)[1])].append((message.log_time / 1e9, p["x"], p["y"]))
+            elif topic.startswith("/truth/battery/"):
+                data = json.loads(message.data)
+                battery[int(topic.rsplit("/", 1)[1])].append((message.log_time / 1e9, data["soc_frac"], data["charging"]))
+    return dict(poses), dict(battery)
+
+
+def idle_time_s(poses, battery) -> float:
+    total = 0.0
+    for rid, track in poses.items():
+        charging = {round(t, 4): c for t, _, c in battery.get(rid, [])}
+        for (t0, x0, y0), (t1, x1, y1) in zip(track, track[1:]):
+            dt = t1 - t0
+            if dt > 0 and math.hypot(x1 - x0, y1 - y0) / dt < IDLE_SPEED_MPS and not charging.get(round(t1, 4), False):
+                total += dt
+    return total
+
+
+def build_summary(report: dict, truth_path: Path, extra: dict | None = None) -> dict:
+    poses, battery = read_truth(truth_path)
+    summary = {key: report.get(key) for key in SUMMARY_KEYS if key != "idle_time_s"}
+    summary["idle_time_s"] = round(idle_time_s(poses, battery), 2)
+    summary.update(charge_time_s=report["charge_time_s"], charge_cost=report["charge_cost"], currency=report["currency"],
+                   energy_charged_j=report["energy_charged_j"], robots=report["robots"],
+                   min_soc_frac={str(r): round(min(s for _, s, _ in series), 4) for r, series in battery.items()},
+                   robots_that_charged=sorted(r for r, v in report["robots"].items() if v["charge_time_s"] > 0))
+    if extra:
+        summary.update(extra)
+    return summary
+
+
+def plot_paths(scenario: Scenario, poses, path: Path, title: str = "") -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.patches as patches
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 8 * scenario.arena.height_m / scenario.arena.width_m + 0.5))
+    grid = scenario.grid
+    ax.imshow(grid.occupied, origin="lower", cmap="Greys", alpha=0.25,
+              extent=(0, grid.shape[1] * grid.cell_m, 0, grid.shape[0] * grid.cell_m))
+    for o in scenario.obstacles:
+        if o.kind == "box":
+            rect = patches.Rectangle((o.x_m - o.size_x_m / 2, o.y_m - o.size_y_m / 2), o.size_x_m, o.size_y_m,
+                                     angle=o.yaw_deg, rotation_point="center", color=o.color)
+            ax.add_patch(rect)
+        else:
+            ax.add_patch(patches.Circle((o.x_m, o.y_m), o.radius_m, color=o.color))
+    for c in scenario.chargers:
+        ax.add_patch(patches.Circle(c.pose.xy, c.pad_radius_m, color="gold", ec="k"))
+        ax.annotate(c.id, c.pose.xy, fontsize=7, ha="center", va="bottom")
+    for z in scenario.drop_zones:
+        ax.add_patch(patches.Rectangle((z.x_m - z.size_x_m / 2, z.y_m - z.size_y_m / 2), z.size_x_m, z.size_y_m,
+                                       color="tab:green", alpha=0.3))
+    for t in scenario.tasks:
+        ax.plot(t.x_m, t.y_m, marker="x" if t.kind == "collect" else "+", color="tab:red", ms=7)
+    for rid, track in sorted(poses.items()):
+        xs, ys = [p[1] for p in track], [p[2] for p in track]
+        line, = ax.plot(xs, ys, lw=1.5, label=f"robot {rid}")
+        ax.plot(xs[0], ys[0], "o", color=line.get_color())
+        ax.plot(xs[-1], ys[-1], "s", color=line.get_color())
+    ax.set_xlim(0, scenario.arena.width_m)
+    ax.set_ylim(0, scenario.arena.height_m)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(title or f"{scenario.name}: paths from ground truth (o start, s end)")
+    ax.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_soc(battery, path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    for rid, series in sorted(battery.items()):
+        ax.plot([t for t, _, _ in series], [100 * s for _, s, _ in series], label=f"robot {rid}")
+    ax.set_xlabel("simulated time [s]")
+    ax.set_ylabel("state of charge [%]")
+    ax.set_ylim(0, 100)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("state of charge (ground truth)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
