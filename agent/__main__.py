@@ -39,9 +39,12 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--failsafe-timeout-s", type=float, default=5.0,
                         help="wall-clock seconds without a ground heartbeat before the failsafe acts (default: %(default)s)")
     parser.add_argument("--models", default=None,
-                        help="folder with pdqn_general.onnx and its card (default: the models shipped in models/onnx)")
+                        help="folder with pdqn_general.onnx and vit_detector.onnx and their cards "
+                             "(default: the models shipped in models/onnx)")
     parser.add_argument("--planner", choices=["pdqn", "astar"], default="pdqn",
                         help="leg planner: the learned PDQN (A* only as its fallback) or A* alone (default: %(default)s)")
+    parser.add_argument("--perception", choices=["vit", "ir"], default="ir",
+                        help="obstacle detection: IR alone, or the shipped ViT on camera frames plus IR (experimental: in closed loop it still reports false obstacles that stall missions; default: %(default)s)")
     parser.add_argument("--log", default=None,
                         help="MCAP log file (default: runs/agent-ID-TIME.mcap; 'none' to log nothing)")
     parser.add_argument("--charge-target", type=float, default=0.8,
@@ -111,7 +114,8 @@ def _run(args, scenario) -> int:
               f"{' signed, key ' + key.fingerprint() if key else ' UNSIGNED'}, log {log}", file=sys.stderr, flush=True)
         return run_agent(args.id, scenario, args.bridge, args.gcs, key, failsafe, log, args.models, args.planner,
                          BatteryConfig(reserve_frac=args.reserve, target_frac=args.charge_target), streams,
-                         args.duration_s, stats_path=Path(args.stats) if args.stats else None)
+                         args.duration_s, stats_path=Path(args.stats) if args.stats else None,
+                         perception=args.perception)
     started = time.monotonic()
     told_no_bridge = False
     with VehicleEndpoint(args.id, scenario, args.gcs, key, failsafe, streams) as vehicle:

@@ -19,7 +19,8 @@ Every transition goes out as ``STATUSTEXT`` and in the heartbeat's ``custom_mode
 when an item is *done* (after its service time or its gripper ACK) and ``MISSION_CURRENT``
 then names the next one.
 
-Avoidance (the first paper's fig. 8): sense (IR every tick; neighbours from the ground),
+Avoidance (the first paper's fig. 8): sense (IR every tick, the ViT on camera frames at the
+camera rate, neighbours from the ground),
 decide whether a detection is on the route, plan an avoidance move (replan around the
 detected cells; if no way round exists, wait for the obstacle to pass), execute, resume.
 An emergency stop holds the wheels while a front IR reads closer than the stop distance.
@@ -58,6 +59,7 @@ class AgentCounters:
     ticks: int = 0
     emergency_stops: int = 0
     detections: int = 0
+    camera_detections: int = 0
     yields: int = 0
     charges: int = 0
     topups: int = 0
@@ -66,11 +68,12 @@ class AgentCounters:
 
 class AgentCore:
     def __init__(self, scenario: Scenario, robot_id: int, vehicle: VehicleEndpoint, learned_planner=None,
-                 battery: BatteryConfig | None = None, log=None) -> None:
+                 battery: BatteryConfig | None = None, log=None, detector=None) -> None:
         self.scenario = scenario
         self.robot = scenario.robot(robot_id)
         self.vehicle = vehicle
         self.log = log
+        self.detector = detector
         self.nav = Navigator(scenario.grid, learned_planner)
         self.nav.on_event = self._nav_event
         self.memory = ObstacleMemory(scenario.grid, scenario.obstacles, (scenario.arena.width_m, scenario.arena.height_m))
@@ -206,6 +209,16 @@ class AgentCore:
 
         t_sense = time.perf_counter()
         found = self.memory.sense_ir(x, y, yaw, frame.ir_m, self.now_s)
+        if frame.jpeg and self.detector is not None:
+            import cv2
+            import numpy as np
+
+            bgr = cv2.imdecode(np.frombuffer(frame.jpeg, np.uint8), cv2.IMREAD_COLOR)
+            if bgr is not None:
+                seen = self.memory.sense_camera(x, y, yaw, self.detector.detect(bgr[:, :, ::-1]), self.now_s)
+                if seen:
+                    self.counters.camera_detections += len(seen)
+                    self._event(f"camera: obstacle {', '.join(f'({d.x_m:.2f}, {d.y_m:.2f})' for d in seen)}")
         if found:
             self.counters.detections += len(found)
         self._neighbours = self._fresh_neighbours()

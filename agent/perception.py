@@ -1,11 +1,13 @@
-"""What the robot senses beyond the static map: IR hits and neighbours, as grid cells.
+"""What the robot senses beyond the static map: IR hits, camera detections and neighbours, as grid cells.
 
 Every tick the eight IR ranges are turned into hit points in the world (from the robot's
 pose and the sensors' angles); a hit farther than ``STATIC_MATCH_M`` from the static map's
 obstacles is a *detection* (a person, a robot, clutter on the floor), and the cells within
 ``inflate_m`` of it are marked blocked with the time they were seen. Marks fade after
 ``fade_s`` without being seen again, so a person who walked away stops blocking the plan.
-Neighbours relayed by the ground are marked the same way, refreshed every tick.
+The camera detector (the shipped ViT, at the camera rate) adds an obstacle in each flagged
+sector at the predicted distance, so a person is seen up to 0.5 m ahead, long before the
+IR (7 cm) does. Neighbours relayed by the ground are marked the same way, every tick.
 
 The emergency stop: any of the four front sensors (ps0, ps1, ps6, ps7) closer than
 ``stop_m`` to something stops the wheels until it clears.
@@ -83,6 +85,32 @@ class ObstacleMemory:
             self._mark(hx, hy, now_s, self.inflate_m)
             found.append(Detection(hx, hy, now_s, "ir"))
         self.emergency = any(math.isfinite(ir_m[i]) and ir_m[i] < self.stop_m for i in FRONT_SENSORS)
+        self.detections = (self.detections + found)[-200:]
+        return found
+
+    def sense_camera(self, x_m: float, y_m: float, yaw_rad: float, detection, now_s: float) -> list[Detection]:
+        """Add the camera detector's obstacles (sectors flagged within 0.5 m, at the predicted distance bin).
+
+        Camera ranges are coarse (10-20 cm bins), so a detection within a bin's half width of
+        a known obstacle or wall is taken for the static map and dropped.
+        """
+        low, high = detection.nearest_range_m
+        if not detection.any or not math.isfinite(high):
+            return []
+        distance = (low + high) / 2
+        tolerance = (high - low) / 2 + 0.03
+        half_fov = EPUCK.camera_fov_rad / 2
+        found = []
+        for flagged, offset in zip(detection.sectors, (half_fov * 2 / 3, 0.0, -half_fov * 2 / 3)):  # left, centre, right
+            if not flagged:
+                continue
+            reach = EPUCK.body_radius_m + distance
+            hx, hy = x_m + reach * math.cos(yaw_rad + offset), y_m + reach * math.sin(yaw_rad + offset)
+            w, h = self.arena_wh
+            if min(hx, hy, w - hx, h - hy) < tolerance or any(float(o.distance_to(hx, hy)) < tolerance for o in self.obstacles):
+                continue
+            self._mark(hx, hy, now_s, self.inflate_m)
+            found.append(Detection(hx, hy, now_s, "camera"))
         self.detections = (self.detections + found)[-200:]
         return found
 
