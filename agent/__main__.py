@@ -43,8 +43,9 @@ def _parser() -> argparse.ArgumentParser:
                              "(default: the models shipped in models/onnx)")
     parser.add_argument("--planner", choices=["pdqn", "astar"], default="pdqn",
                         help="leg planner: the learned PDQN (A* only as its fallback) or A* alone (default: %(default)s)")
-    parser.add_argument("--perception", choices=["vit", "ir"], default="ir",
-                        help="obstacle detection: IR alone, or the shipped ViT on camera frames plus IR (experimental: in closed loop it still reports false obstacles that stall missions; default: %(default)s)")
+    parser.add_argument("--perception", choices=["vit", "ir"], default="vit",
+                        help="obstacle detection: the shipped ViT on camera frames plus IR, or IR alone (the baseline; "
+                             "default: %(default)s)")
     parser.add_argument("--log", default=None,
                         help="MCAP log file (default: runs/agent-ID-TIME.mcap; 'none' to log nothing)")
     parser.add_argument("--charge-target", type=float, default=0.8,

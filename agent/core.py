@@ -76,7 +76,9 @@ class AgentCore:
         self.detector = detector
         self.nav = Navigator(scenario.grid, learned_planner)
         self.nav.on_event = self._nav_event
-        self.memory = ObstacleMemory(scenario.grid, scenario.obstacles, (scenario.arena.width_m, scenario.arena.height_m))
+        self.memory = ObstacleMemory(scenario.grid, scenario.obstacles, (scenario.arena.width_m, scenario.arena.height_m),
+                                     clutter_xy=tuple((c.x_m, c.y_m) for c in scenario.clutter),
+                                     drop_zones=scenario.drop_zones)
         self.battery = BatteryManager(scenario.grid, self.robot.battery_wh * 3600.0, battery)
         self.counters = AgentCounters()
         self.now_s = 0.0

@@ -7,7 +7,9 @@ obstacles is a *detection* (a person, a robot, clutter on the floor), and the ce
 ``fade_s`` without being seen again, so a person who walked away stops blocking the plan.
 The camera detector (the shipped ViT, at the camera rate) adds an obstacle in each flagged
 sector at the predicted distance, so a person is seen up to 0.5 m ahead, long before the
-IR (7 cm) does. Neighbours relayed by the ground are marked the same way, every tick.
+IR (7 cm) does. What the static map explains (a known obstacle or wall in that sector's
+wedge), known clutter and drop-zone floor markings are dropped: the detector flags those
+too, and without this filter missions stalled on phantom obstacles. Neighbours relayed by the ground are marked the same way, every tick.
 
 The emergency stop: any of the four front sensors (ps0, ps1, ps6, ps7) closer than
 ``stop_m`` to something stops the wheels until it clears.
@@ -46,6 +48,8 @@ class ObstacleMemory:
     seen_s: np.ndarray = field(init=False)  # last time each cell was seen blocked (-inf never)
     detections: list[Detection] = field(default_factory=list)
     emergency: bool = False
+    clutter_xy: tuple = ()  # known clutter positions: the camera sees them, they are not in the way
+    drop_zones: tuple = ()
 
     def __post_init__(self) -> None:
         self.seen_s = np.full(self.grid.shape, -np.inf)
@@ -98,21 +102,38 @@ class ObstacleMemory:
         if not detection.any or not math.isfinite(high):
             return []
         distance = (low + high) / 2
-        tolerance = (high - low) / 2 + 0.03
         half_fov = EPUCK.camera_fov_rad / 2
         found = []
         for flagged, offset in zip(detection.sectors, (half_fov * 2 / 3, 0.0, -half_fov * 2 / 3)):  # left, centre, right
             if not flagged:
                 continue
+            angle = yaw_rad + offset
+            if self._static_along(x_m, y_m, angle, low, min(high, 0.5) + 0.1, half_fov / 3):
+                continue  # the static map explains what the camera saw in that sector
             reach = EPUCK.body_radius_m + distance
-            hx, hy = x_m + reach * math.cos(yaw_rad + offset), y_m + reach * math.sin(yaw_rad + offset)
-            w, h = self.arena_wh
-            if min(hx, hy, w - hx, h - hy) < tolerance or any(float(o.distance_to(hx, hy)) < tolerance for o in self.obstacles):
-                continue
+            hx, hy = x_m + reach * math.cos(angle), y_m + reach * math.sin(angle)
+            if self._known_feature(hx, hy):
+                continue  # clutter or a drop zone's floor marking: seen, but not in the way
             self._mark(hx, hy, now_s, self.inflate_m)
             found.append(Detection(hx, hy, now_s, "camera"))
         self.detections = (self.detections + found)[-200:]
         return found
+
+    def _known_feature(self, x: float, y: float) -> bool:
+        if any(math.dist((x, y), xy) < 0.12 for xy in self.clutter_xy):
+            return True
+        return any(abs(x - z.x_m) <= z.size_x_m / 2 + 0.08 and abs(y - z.y_m) <= z.size_y_m / 2 + 0.08 for z in self.drop_zones)
+
+    def _static_along(self, x_m: float, y_m: float, angle: float, near_m: float, far_m: float, half_width_rad: float) -> bool:
+        """Whether a known obstacle or wall lies in the sector's wedge between ``near_m`` and ``far_m``."""
+        w, h = self.arena_wh
+        for spread in (-half_width_rad, 0.0, half_width_rad):
+            for d in np.arange(near_m, far_m + 1e-9, 0.02):
+                reach = EPUCK.body_radius_m + d
+                px, py = x_m + reach * math.cos(angle + spread), y_m + reach * math.sin(angle + spread)
+                if min(px, py, w - px, h - py) < 0.02 or any(float(o.distance_to(px, py)) < 0.02 for o in self.obstacles):
+                    return True
+        return False
 
     def sense_neighbour(self, x_m: float, y_m: float, now_s: float) -> None:
         self._mark(x_m, y_m, now_s, EPUCK.body_radius_m * 2 + 0.01)  # a lane 2 cells (0.1 m) aside stays open

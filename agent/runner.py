@@ -73,7 +73,7 @@ def load_detector(models_dir: str | None, perception: str):
 def run_agent(robot_id: int, scenario: Scenario, bridge_url: str, gcs_url: str, key, failsafe: FailsafeConfig,
               log_path: Path | None, models_dir: str | None = None, planner: str = "pdqn",
               battery: BatteryConfig | None = None, streams_hz=None, duration_s: float | None = None,
-              idle_timeout_s: float = 30.0, stats_path: Path | None = None, perception: str = "ir") -> int:
+              idle_timeout_s: float = 30.0, stats_path: Path | None = None, perception: str = "vit") -> int:
     stop = {"now": False}
 
     def _stop(signum, frame):  # noqa: ARG001
