@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 import queue
 import select
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -106,6 +107,7 @@ class LinkStats:
     relayed: int = 0
     lost_events: int = 0
     found_events: int = 0
+    handler_errors: int = 0
 
 
 class FleetLink:
@@ -164,7 +166,13 @@ class FleetLink:
                 for data, address in self.endpoint.recv_all():
                     for message in self.codec.parse(data):
                         self.stats.received += 1
-                        self._handle(message, address, now)
+                        try:
+                            self._handle(message, address, now)
+                        except Exception as error:  # noqa: BLE001 - one odd message must not kill the link
+                            self.stats.handler_errors += 1
+                            if self.stats.handler_errors <= 5:
+                                print(f"fleet link: could not handle {message.get_type()} from "
+                                      f"{message.get_srcSystem()}: {type(error).__name__}: {error}", file=sys.stderr)
             if now >= next_heartbeat:
                 next_heartbeat = now + 1.0
                 if self._heartbeats_enabled.is_set():

@@ -21,6 +21,16 @@ from models.errors import EpuckFleetError
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _die_with_parent() -> None:
+    """In the child: get SIGTERM if the supervisor dies, so no twin or agent is left orphaned (Linux)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass  # not Linux: stop() still ends the children in the normal case
+
+
 class ProcessError(EpuckFleetError):
     """A child process failed; the message names its log file."""
 
@@ -55,7 +65,8 @@ class FleetProcesses:
             [sys.executable, "-m", "twin", "serve", "--scenario", self.scenario, "--bridge-port", "0",
              "--ports-file", str(ports), "--wait-for-agents", "--out", str(self.out_dir / "twin"),
              "--speed", str(self.speed), "--link-timeout-s", "10", *self.twin_args],
-            cwd=ROOT, env=self._env(), stdout=subprocess.DEVNULL, stderr=self._log("twin.log"))
+            cwd=ROOT, env=self._env(), stdout=subprocess.DEVNULL, stderr=self._log("twin.log"),
+            preexec_fn=_die_with_parent)
         deadline = time.monotonic() + timeout_s
         while not ports.exists():
             if self.twin.poll() is not None or time.monotonic() > deadline:
@@ -69,7 +80,7 @@ class FleetProcesses:
             command += ["--key", str(self.key_path)] if self.key_path else ["--insecure"]
             command += self.agent_args.get(rid, [])
             self.agents[rid] = subprocess.Popen(command, cwd=ROOT, env=self._env(), stdout=subprocess.DEVNULL,
-                                                stderr=self._log(f"agent-{rid}.log"))
+                                                stderr=self._log(f"agent-{rid}.log"), preexec_fn=_die_with_parent)
 
     def check(self) -> None:
         """Raise if any child has died."""
