@@ -14,6 +14,8 @@ import numpy as np
 
 from models.scenario import Person, Scenario
 
+BOXED_IN_PAUSE_S = 1.0  # a person with no clear way anywhere waits this long before looking again
+
 
 class PersonMotion:
     def __init__(self, person: Person, scenario: Scenario, seed: int) -> None:
@@ -22,11 +24,12 @@ class PersonMotion:
         self.x_m, self.y_m = person.start
         self.heading_rad = 0.0
         self._rng = np.random.default_rng([seed, person.path.seed])
+        self._pause_s = 0.0
         if person.path.kind == "loop":
             self._targets = list(person.path.waypoints[1:]) + [person.path.waypoints[0]]
             self._index = 0
         else:
-            self._target = self._draw_target()
+            self._target = self._draw_target() or (self.x_m, self.y_m)
 
     def _clear(self, x0: float, y0: float, x1: float, y1: float) -> bool:
         steps = max(2, int(math.dist((x0, y0), (x1, y1)) / 0.02))
@@ -34,19 +37,22 @@ class PersonMotion:
         ys = np.linspace(y0, y1, steps)
         return all(bool(np.all(o.distance_to(xs, ys) > self.person.radius_m)) for o in self._obstacles)
 
-    def _draw_target(self) -> tuple[float, float]:
+    def _draw_target(self) -> tuple[float, float] | None:
         xmin, ymin, xmax, ymax = self.person.path.region
         for _ in range(50):
             x, y = float(self._rng.uniform(xmin, xmax)), float(self._rng.uniform(ymin, ymax))
             if self._clear(self.x_m, self.y_m, x, y):
                 return (x, y)
-        return (self.x_m, self.y_m)  # boxed in: stand still this leg, draw again next time
+        return None  # boxed in: stand still a while, then draw again
 
     def _current_target(self) -> tuple[float, float]:
         return self._targets[self._index] if self.person.path.kind == "loop" else self._target
 
     def advance(self, dt_s: float) -> None:
         """Walk ``dt_s`` seconds along the path."""
+        if self._pause_s > 0:
+            self._pause_s -= dt_s
+            return
         remaining = self.person.speed_mps * dt_s
         for _ in range(16):  # at most a few waypoints per tick
             tx, ty = self._current_target()
@@ -61,7 +67,11 @@ class PersonMotion:
             if self.person.path.kind == "loop":
                 self._index = (self._index + 1) % len(self._targets)
             else:
-                self._target = self._draw_target()
+                target = self._draw_target()
+                if target is None:
+                    self._pause_s = BOXED_IN_PAUSE_S
+                    return
+                self._target = target
             if remaining <= 0:
                 return
 
