@@ -46,6 +46,9 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--perception", choices=["vit", "ir"], default="vit",
                         help="obstacle detection: the shipped ViT on camera frames plus IR, or IR alone (the baseline; "
                              "default: %(default)s)")
+    parser.add_argument("--controller", choices=["maddpg", "classical"], default="maddpg",
+                        help="who drives while neighbours are within 0.6 m: the classical controller with id-ordered "
+                             "give-way (the baseline), or the shipped MADDPG actor (default: %(default)s)")
     parser.add_argument("--log", default=None,
                         help="MCAP log file (default: runs/agent-ID-TIME.mcap; 'none' to log nothing)")
     parser.add_argument("--charge-target", type=float, default=0.8,
@@ -116,7 +119,7 @@ def _run(args, scenario) -> int:
         return run_agent(args.id, scenario, args.bridge, args.gcs, key, failsafe, log, args.models, args.planner,
                          BatteryConfig(reserve_frac=args.reserve, target_frac=args.charge_target), streams,
                          args.duration_s, stats_path=Path(args.stats) if args.stats else None,
-                         perception=args.perception)
+                         perception=args.perception, controller=args.controller)
     started = time.monotonic()
     told_no_bridge = False
     with VehicleEndpoint(args.id, scenario, args.gcs, key, failsafe, streams) as vehicle:

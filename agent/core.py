@@ -24,7 +24,10 @@ camera rate, neighbours from the ground),
 decide whether a detection is on the route, plan an avoidance move (replan around the
 detected cells; if no way round exists, wait for the obstacle to pass), execute, resume.
 An emergency stop holds the wheels while a front IR reads closer than the stop distance.
-Between two robots the one with the higher id yields when the other is close ahead.
+Between robots: by default the shipped MADDPG actor (issue 5's ``maddpg_actor.onnx``,
+onnxruntime, the ``coop-local`` observation) drives toward the next waypoint while a
+neighbour relayed by the ground is within 0.6 m; with ``--controller classical`` the
+robot with the higher id pulls over and waits instead (the baseline).
 """
 
 from __future__ import annotations
@@ -60,6 +63,7 @@ class AgentCounters:
     emergency_stops: int = 0
     detections: int = 0
     camera_detections: int = 0
+    actor_ticks: int = 0
     yields: int = 0
     charges: int = 0
     topups: int = 0
@@ -68,12 +72,13 @@ class AgentCounters:
 
 class AgentCore:
     def __init__(self, scenario: Scenario, robot_id: int, vehicle: VehicleEndpoint, learned_planner=None,
-                 battery: BatteryConfig | None = None, log=None, detector=None) -> None:
+                 battery: BatteryConfig | None = None, log=None, detector=None, actor=None) -> None:
         self.scenario = scenario
         self.robot = scenario.robot(robot_id)
         self.vehicle = vehicle
         self.log = log
         self.detector = detector
+        self.actor = actor  # the MADDPG actor: drives instead of the controller while neighbours are near
         self.nav = Navigator(scenario.grid, learned_planner)
         self.nav.on_event = self._nav_event
         self.memory = ObstacleMemory(scenario.grid, scenario.obstacles, (scenario.arena.width_m, scenario.arena.height_m),
@@ -93,6 +98,7 @@ class AgentCore:
         self._pullover: tuple[float, float] | None = None
         self._neighbours: dict[int, tuple[float, float]] = {}
         self._moving_neighbours: set[int] = set()
+        self._last_ir = (math.inf,) * 8
         self._logged_mode = vehicle.state.mode
         self._backoff_until_s = -math.inf
         self.mode_redock = False
@@ -210,6 +216,7 @@ class AgentCore:
                 self._gripper_result = ack_result
 
         t_sense = time.perf_counter()
+        self._last_ir = frame.ir_m
         found = self.memory.sense_ir(x, y, yaw, frame.ir_m, self.now_s)
         if frame.jpeg and self.detector is not None:
             import cv2
@@ -307,12 +314,37 @@ class AgentCore:
         if self.nav.leg is None or self.nav.leg.goal != goal:
             self.nav.start_leg((x, y), goal, blocked, self.now_s, tolerance)
             self._event(f"leg to ({goal[0]:.2f}, {goal[1]:.2f}) planned by {self.nav.leg.planner}")
-        if self._yield(x, y, yaw):
+        if self.actor is None and self._yield(x, y, yaw):
             if self.nav.leg is not None:
                 self.nav.leg.progress_time_s = self.now_s  # waiting is not a stall
             return self._yield_command[0], self._yield_command[1], False
         left, right, arrived = self.nav.follow(x, y, yaw, self.now_s, blocked)
+        if self.actor is not None and not arrived and self.nav.leg is not None:
+            near = {nid: xy for nid, xy in self._neighbours.items() if math.dist(xy, (x, y)) < NEIGHBOUR_RADIUS_M}
+            if near:
+                left, right = self._actor_wheels(near, self.nav.leg.waypoints[0])
+                self.counters.actor_ticks += 1
         return left, right, arrived
+
+    def _actor_wheels(self, near: dict[int, tuple[float, float]], waypoint: tuple[float, float]) -> tuple[float, float]:
+        """The MADDPG actor's wheel command from the coop-local observation (own row first)."""
+        import numpy as np
+
+        from models.coop_observation import COOP_V1, build_coop_observation
+
+        x, y, yaw = self.pose
+        s = self.vehicle.state
+        ids = list(near)
+        vel = [(s.vx_mps, s.vy_mps)] + [(self.vehicle.neighbours[i].vx_mps, self.vehicle.neighbours[i].vy_mps) for i in ids]
+        xy = [(x, y)] + [near[i] for i in ids]
+        n = len(xy)
+        ir = np.full((n, 8), np.inf)
+        ir[0] = self._last_ir
+        obs = build_coop_observation(COOP_V1, np.array(xy), np.array([yaw] + [0.0] * (n - 1)), np.array(vel),
+                                     np.array([math.hypot(s.vx_mps, s.vy_mps)] + [0.0] * (n - 1)),
+                                     np.array([s.yaw_rate_radps] + [0.0] * (n - 1)), ir,
+                                     np.array([waypoint] + [xy[i] for i in range(1, n)]))
+        return self.actor.wheel_speeds_radps(obs[0])
 
     def _yield(self, x: float, y: float, yaw: float) -> bool:
         """Give way to a lower-id neighbour coming close: pull over to the side, wait until it has passed.

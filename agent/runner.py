@@ -47,7 +47,7 @@ def _write_stats(path: Path, core: AgentCore, tick_s: list[float], log) -> None:
         "legs": core.nav.stats.legs, "plans": core.nav.stats.plans, "fallbacks": core.nav.stats.fallbacks,
         "replans_avoid": core.nav.stats.replans_avoid, "replans_stall": core.nav.stats.replans_stall,
         "emergency_stops": core.counters.emergency_stops, "detections": core.counters.detections,
-        "camera_detections": core.counters.camera_detections,
+        "camera_detections": core.counters.camera_detections, "actor_ticks": core.counters.actor_ticks,
         "battery_returns": core.counters.battery_returns, "charges": core.counters.charges,
         "log_messages": log.messages if log else 0,
         "log_total_mean_ms": (log.seconds_spent * 1e3 / n) if log else 0.0,  # all MCAP writes, MAVLink included
@@ -70,10 +70,25 @@ def load_detector(models_dir: str | None, perception: str):
         return None, str(error)
 
 
+def load_actor(models_dir: str | None, controller: str):
+    """The MADDPG actor, or (None, reason) when it cannot be used; (None, None) for the classical controller."""
+    if controller == "classical":
+        return None, None
+    try:
+        from models.onnx_actor import OnnxActor
+        from models.onnx_policy import shipped_model
+
+        path = Path(models_dir) / "maddpg_actor.onnx" if models_dir else shipped_model("maddpg_actor")
+        return OnnxActor.load(path), None
+    except EpuckFleetError as error:
+        return None, str(error)
+
+
 def run_agent(robot_id: int, scenario: Scenario, bridge_url: str, gcs_url: str, key, failsafe: FailsafeConfig,
               log_path: Path | None, models_dir: str | None = None, planner: str = "pdqn",
               battery: BatteryConfig | None = None, streams_hz=None, duration_s: float | None = None,
-              idle_timeout_s: float = 30.0, stats_path: Path | None = None, perception: str = "vit") -> int:
+              idle_timeout_s: float = 30.0, stats_path: Path | None = None, perception: str = "vit",
+              controller: str = "maddpg") -> int:
     stop = {"now": False}
 
     def _stop(signum, frame):  # noqa: ARG001
@@ -83,7 +98,8 @@ def run_agent(robot_id: int, scenario: Scenario, bridge_url: str, gcs_url: str, 
     signal.signal(signal.SIGINT, _stop)
     learned, model_error = load_planner(models_dir, planner)
     detector, detector_error = load_detector(models_dir, perception)
-    model_error = "; ".join(e for e in (model_error, detector_error) if e) or None
+    actor, actor_error = load_actor(models_dir, controller)
+    model_error = "; ".join(e for e in (model_error, detector_error, actor_error) if e) or None
     log = AgentLog(log_path, robot_id) if log_path else None
     started = time.monotonic()
     try:
@@ -94,7 +110,7 @@ def run_agent(robot_id: int, scenario: Scenario, bridge_url: str, gcs_url: str, 
             if model_error:
                 vehicle.arm_blocker = f"model check failed: {model_error}"
                 print(f"agent {robot_id}: {vehicle.arm_blocker}", file=sys.stderr, flush=True)
-            core = AgentCore(scenario, robot_id, vehicle, learned, battery, log, detector)
+            core = AgentCore(scenario, robot_id, vehicle, learned, battery, log, detector, actor)
             start = scenario.robot(robot_id).start
             vehicle.state.x_m, vehicle.state.y_m = start.x_m, start.y_m
             if model_error:

@@ -59,7 +59,8 @@ class Fleet:
             self.agents[rid] = subprocess.Popen(
                 [sys.executable, "-m", "agent", "--id", str(rid), "--scenario", str(scenario),
                  "--bridge", f"udpout:127.0.0.1:{port_map[str(rid)]}", "--gcs", f"udpout:127.0.0.1:{self.ground.port}",
-                 "--key", str(self.key_path), "--log", str(tmp_path / f"agent-{rid}.mcap"), *extra],
+                 "--key", str(self.key_path), "--log", str(tmp_path / f"agent-{rid}.mcap"),
+                 "--stats", str(tmp_path / f"agent-{rid}.json"), *extra],
                 cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=open(tmp_path / f"agent-{rid}.log", "w"))
         self.ground.wait_for_robots(robot_ids, timeout_s=60)
 

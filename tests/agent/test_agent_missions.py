@@ -90,7 +90,8 @@ def test_low_battery_charges_first_resumes_and_never_runs_flat(tmp_path, fleet_f
     assert _truth_min_soc(tmp_path / "twin" / "truth.mcap", 1) > 0.0
 
 
-def test_two_robots_swap_ends_of_a_corridor_without_colliding(tmp_path, fleet_factory):
+@pytest.mark.parametrize("controller", ["maddpg", "classical"])
+def test_two_robots_swap_ends_of_a_corridor_without_colliding(tmp_path, fleet_factory, controller):
     walls = [{"id": "north", "kind": "box", "x_m": 1.0, "y_m": 0.56, "size_x_m": 1.2, "size_y_m": 0.12},
              {"id": "south", "kind": "box", "x_m": 1.0, "y_m": 0.14, "size_x_m": 1.2, "size_y_m": 0.12}]
     robots = [{"id": 1, "start": {"x_m": 0.2, "y_m": 0.35}, "home_charger": "pad"},
@@ -99,7 +100,7 @@ def test_two_robots_swap_ends_of_a_corridor_without_colliding(tmp_path, fleet_fa
                              **{"name": "corridor", "arena": {"width_m": 2.0, "height_m": 0.7}, "obstacles": walls,
                                 "chargers": [{"id": "pad", "pose": {"x_m": 0.1, "y_m": 0.6}, "power_w": 2.5}],
                                 "robots": robots})
-    fleet = fleet_factory(scenario, [1, 2])
+    fleet = fleet_factory(scenario, [1, 2], agent_args={rid: {"controller": controller} for rid in (1, 2)})
     fleet.ground.upload_mission(1, [MissionItem.waypoint(1.85, 0.35)])
     fleet.ground.upload_mission(2, [MissionItem.waypoint(0.15, 0.35)])
     for rid in (1, 2):
@@ -109,6 +110,9 @@ def test_two_robots_swap_ends_of_a_corridor_without_colliding(tmp_path, fleet_fa
     assert fleet.wait_done(1, 1, timeout_s=120) and fleet.wait_done(2, 1, timeout_s=120), fleet.texts(2)
     report = fleet.report()
     assert report["collisions_robot"] == 0 and report["collisions_static"] == 0
+    fleet.close()
+    stats = [json.loads((tmp_path / f"agent-{rid}.json").read_text()) for rid in (1, 2)] if controller == "maddpg" else []
+    assert all(s["actor_ticks"] > 0 for s in stats)  # the actor really drove while they passed
 
 
 def test_link_loss_with_return_brings_the_robot_to_its_charger(tmp_path, fleet_factory):
