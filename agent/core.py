@@ -224,7 +224,8 @@ class AgentCore:
 
             bgr = cv2.imdecode(np.frombuffer(frame.jpeg, np.uint8), cv2.IMREAD_COLOR)
             if bgr is not None:
-                seen = self.memory.sense_camera(x, y, yaw, self.detector.detect(bgr[:, :, ::-1]), self.now_s)
+                seen = self.memory.sense_camera(x, y, yaw, self.detector.detect(bgr[:, :, ::-1]), self.now_s,
+                                                tuple(self._fresh_neighbours().values()))
                 if seen:
                     self.counters.camera_detections += len(seen)
                     self._event(f"camera: obstacle {', '.join(f'({d.x_m:.2f}, {d.y_m:.2f})' for d in seen)}")

@@ -92,7 +92,8 @@ class ObstacleMemory:
         self.detections = (self.detections + found)[-200:]
         return found
 
-    def sense_camera(self, x_m: float, y_m: float, yaw_rad: float, detection, now_s: float) -> list[Detection]:
+    def sense_camera(self, x_m: float, y_m: float, yaw_rad: float, detection, now_s: float,
+                     neighbours: tuple[tuple[float, float], ...] = ()) -> list[Detection]:
         """Add the camera detector's obstacles (sectors flagged within 0.5 m, at the predicted distance bin).
 
         Camera ranges are coarse (10-20 cm bins), so a detection within a bin's half width of
@@ -114,6 +115,8 @@ class ObstacleMemory:
             hx, hy = x_m + reach * math.cos(angle), y_m + reach * math.sin(angle)
             if self._known_feature(hx, hy):
                 continue  # clutter or a drop zone's floor marking: seen, but not in the way
+            if any(math.dist((hx, hy), n) < 0.15 for n in neighbours):
+                continue  # a robot the ground tells us about: handled as a neighbour, with its own margin
             self._mark(hx, hy, now_s, self.inflate_m)
             found.append(Detection(hx, hy, now_s, "camera"))
         self.detections = (self.detections + found)[-200:]
