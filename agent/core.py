@@ -36,7 +36,12 @@ import math
 import time
 from dataclasses import dataclass
 
+import cv2
+import numpy as np
+
+from models.coop_observation import COOP_V1, build_coop_observation
 from models.fleet import AgentMode
+from models.kinematics import steer_to
 from models.mavlink_io import mavlink
 from models.mission_items import MAV_CMD_DOCK_AND_CHARGE, MissionItem
 from models.scenario import Scenario
@@ -217,21 +222,18 @@ class AgentCore:
 
         t_sense = time.perf_counter()
         self._last_ir = frame.ir_m
+        self._neighbours = self._fresh_neighbours()
         found = self.memory.sense_ir(x, y, yaw, frame.ir_m, self.now_s)
         if frame.jpeg and self.detector is not None:
-            import cv2
-            import numpy as np
-
             bgr = cv2.imdecode(np.frombuffer(frame.jpeg, np.uint8), cv2.IMREAD_COLOR)
             if bgr is not None:
                 seen = self.memory.sense_camera(x, y, yaw, self.detector.detect(bgr[:, :, ::-1]), self.now_s,
-                                                tuple(self._fresh_neighbours().values()))
+                                                tuple(self._neighbours.values()))
                 if seen:
                     self.counters.camera_detections += len(seen)
                     self._event(f"camera: obstacle {', '.join(f'({d.x_m:.2f}, {d.y_m:.2f})' for d in seen)}")
         if found:
             self.counters.detections += len(found)
-        self._neighbours = self._fresh_neighbours()
         for nid, (nx, ny) in self._neighbours.items():
             if math.dist((nx, ny), (x, y)) < NEIGHBOUR_RADIUS_M:
                 self.memory.sense_neighbour(nx, ny, self.now_s)
@@ -329,10 +331,6 @@ class AgentCore:
 
     def _actor_wheels(self, near: dict[int, tuple[float, float]], waypoint: tuple[float, float]) -> tuple[float, float]:
         """The MADDPG actor's wheel command from the coop-local observation (own row first)."""
-        import numpy as np
-
-        from models.coop_observation import COOP_V1, build_coop_observation
-
         x, y, yaw = self.pose
         s = self.vehicle.state
         ids = list(near)
@@ -364,8 +362,6 @@ class AgentCore:
             self.counters.yields += 1
             self._pullover = self._pullover_point(x, y, others[nid])
             self._event(f"yielding to robot {nid}: pulling over to ({self._pullover[0]:.2f}, {self._pullover[1]:.2f})")
-        from models.kinematics import steer_to
-
         if math.dist((x, y), self._pullover) > 0.015:
             self._yield_command = steer_to(x, y, yaw, *self._pullover, speed_frac=0.5, slow_within_m=0.03)
         else:
@@ -478,8 +474,6 @@ class AgentCore:
                     self._set_mode(AgentMode.DOCKING, f"at charger {self.scenario.chargers[index].id}")
                 return left, right, None
             if math.dist((x, y), pad) > DOCK_TOLERANCE_M:
-                from models.kinematics import steer_to
-
                 left, right = steer_to(x, y, yaw, *pad, speed_frac=0.3, slow_within_m=0.03)
                 return left, right, None
             if getattr(self, "mode_redock", False):

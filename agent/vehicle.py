@@ -165,11 +165,13 @@ class VehicleEndpoint:
             self.statustext(mavlink.MAV_SEVERITY_INFO, f"mode {old.label} -> {mode.label}{': ' + why if why else ''}")
             self._send_heartbeat()
 
-    def _send_heartbeat(self) -> None:
+    def _heartbeat(self):
         s = self.state
-        self._send(mavlink.MAVLink_heartbeat_message(
-            mavlink.MAV_TYPE_GROUND_ROVER, mavlink.MAV_AUTOPILOT_GENERIC, base_mode(s.armed, s.mode), int(s.mode),
-            system_status(s.mode), 3))
+        return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GROUND_ROVER, mavlink.MAV_AUTOPILOT_GENERIC,
+                                                 base_mode(s.armed, s.mode), int(s.mode), system_status(s.mode), 3)
+
+    def _send_heartbeat(self) -> None:
+        self._send(self._heartbeat())
 
     def _telemetry(self, msg_id: int):
         s = self.state
@@ -198,9 +200,7 @@ class VehicleEndpoint:
         if msg_id == mavlink.MAVLINK_MSG_ID_MISSION_CURRENT:
             return self.mission.current_message()
         if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
-            s = self.state
-            return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GROUND_ROVER, mavlink.MAV_AUTOPILOT_GENERIC,
-                                                     base_mode(s.armed, s.mode), int(s.mode), system_status(s.mode), 3)
+            return self._heartbeat()
         if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             caps = (mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                     | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)

@@ -65,7 +65,7 @@ def run_one(seed: int, key: SigningKey, key_path: Path, out: Path) -> dict:
                 if status.time_boot_ms / 1000.0 > MISSION_SIM_LIMIT_S:
                     result["error"] = f"not done after {MISSION_SIM_LIMIT_S:g} s simulated"
                     break
-                if len(status.items_reached) >= len(items) and status.mission_seq == len(items) - 1:
+                if status.mission_done(len(items)):
                     result["done"] = True
                     break
                 time.sleep(0.1)

@@ -92,11 +92,7 @@ class FleetView:
 
 
 def _all_done(link: FleetLink, totals: dict[int, int]) -> bool:
-    for rid, total in totals.items():
-        s = link.status(rid)
-        if total and not (len(s.items_reached) >= total and s.mission_seq == total - 1):
-            return False
-    return True
+    return all(link.status(rid).mission_done(total) for rid, total in totals.items() if total)
 
 
 def operate(link: FleetLink, scenario, robot_ids: list[int], plan, timeout_s: float, check=lambda: None,
@@ -240,7 +236,6 @@ def run(argv: list[str]) -> int:
     key = load_key_or_insecure(args.key, args.insecure, "ground")
     scenario = load_scenario(args.scenario)
     robot_ids = [int(r) for r in args.robots.split(",")] if args.robots else [r.id for r in scenario.robots]
-    scenario = scenario.with_robots(len(scenario.robots)) if not args.robots else scenario
     plan = plan_fleet(scenario, args.algorithm, args.budget, args.seed)
     for line in plan.describe(scenario):
         print("ground: " + line, flush=True)

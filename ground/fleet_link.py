@@ -99,6 +99,10 @@ class RobotStatus:
     last_relay_ms: int = -(10**12)  # robot time of the last relayed position
     inbox: "queue.Queue" = field(default_factory=queue.Queue, repr=False)
 
+    def mission_done(self, items: int) -> bool:
+        """Every one of a mission's ``items`` reported reached and ``MISSION_CURRENT`` on the last one."""
+        return len(self.items_reached) >= items and self.mission_seq == items - 1
+
 
 @dataclass
 class LinkStats:

@@ -16,14 +16,12 @@ from __future__ import annotations
 import socket
 import struct
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import common as mavlink
 
 from models.errors import ConfigError
+from models.signing import SecureMAVLink, SigningKey, TimestampStore, enable_signing, now_units, state_path_for
 
-if TYPE_CHECKING:
-    from models.signing import SigningKey
 
 Message = mavlink.MAVLink_message
 
@@ -85,9 +83,7 @@ class MavCodec:
     neither signs nor checks (the bridge, which never leaves the robot, runs that way).
     """
 
-    def __init__(self, system_id: int, component_id: int, key: "SigningKey | None" = None, link_id: int = 0) -> None:
-        from models.signing import SecureMAVLink, TimestampStore, enable_signing, state_path_for
-
+    def __init__(self, system_id: int, component_id: int, key: SigningKey | None = None, link_id: int = 0) -> None:
         self.system_id = system_id
         self.component_id = component_id
         self._mav = SecureMAVLink(None, srcSystem=system_id, srcComponent=component_id)
@@ -104,8 +100,6 @@ class MavCodec:
 
     def pack(self, message: Message) -> bytes:
         if self.signed:
-            from models.signing import now_units
-
             self._mav.signing.timestamp = max(self._mav.signing.timestamp, now_units())
             data = message.pack(self._mav)
             self._store.save(self._mav.signing.timestamp)

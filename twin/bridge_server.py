@@ -109,7 +109,7 @@ class LockstepBridge:
         return TickSensors(
             world.time_usec, t.x_m, t.y_m, t.yaw_rad, t.vx_mps, t.vy_mps, t.yaw_rate_radps, tuple(ir[rid]),
             voltage, t.power_w / voltage if voltage > 0 else 0.0, t.soc_frac, t.energy_used_j,
-            world.charge_state(rid), jpeg, size, acks,
+            world.charge_state(rid, t), jpeg, size, acks,
         )
 
     def send_tick(self) -> None:
@@ -172,11 +172,7 @@ class LockstepBridge:
             link.pending_commands = []
 
     def _wait(self, seconds: float) -> None:
-        fds = list(self._by_fd)
-        if seconds > 0:
-            readable, _, _ = select.select(fds, [], [], seconds)
-        else:
-            readable, _, _ = select.select(fds, [], [], 0)
+        readable, _, _ = select.select(list(self._by_fd), [], [], max(seconds, 0.0))
         if readable:
             self._drain([self._by_fd[fd] for fd in readable], time.monotonic())
 

@@ -462,10 +462,13 @@ class World:
                 robot.depleted = False  # revived on the pad; the depletion stays in the record
 
     def _track(self, dt: float) -> None:
+        speed_mps = {}
         for robot in self.robots.values():
             x, y, _ = self._pose(robot)
             robot.path_length_m += math.dist((x, y), robot.last_xy)
             robot.last_xy = (x, y)
+            (vx, vy, _), _ = p.getBaseVelocity(robot.body.body_id, physicsClientId=self._client)
+            speed_mps[robot.id] = math.hypot(vx, vy)
             if robot.holding:
                 self._place_held(robot)
         for task in self.scenario.tasks:
@@ -474,8 +477,7 @@ class World:
             for robot in self.robots.values():
                 key = (task.id, robot.id)
                 x, y = robot.last_xy
-                (vx, vy, _), _ = p.getBaseVelocity(robot.body.body_id, physicsClientId=self._client)
-                if math.dist((x, y), (task.x_m, task.y_m)) <= VISIT_TOLERANCE_M and math.hypot(vx, vy) <= VISIT_MAX_SPEED_MPS:
+                if math.dist((x, y), (task.x_m, task.y_m)) <= VISIT_TOLERANCE_M and speed_mps[robot.id] <= VISIT_MAX_SPEED_MPS:
                     self._dwell_s[key] = self._dwell_s.get(key, 0.0) + dt
                     if self._dwell_s[key] >= max(task.service_s, dt) - 1e-9:
                         self.tasks_done[task.id] = (self.sim_time_s, robot.id)
@@ -510,9 +512,9 @@ class World:
             charge_cost=robot.charge_cost, wheel_speeds_radps=robot.command,
         )
 
-    def charge_state(self, robot_id: int) -> int:
-        """MAVLink ``MAV_BATTERY_CHARGE_STATE`` of a robot's battery."""
-        truth = self.robot_truth(robot_id)
+    def charge_state(self, robot_id: int, truth: RobotTruth | None = None) -> int:
+        """MAVLink ``MAV_BATTERY_CHARGE_STATE`` of a robot's battery (pass ``truth`` if already at hand)."""
+        truth = truth or self.robot_truth(robot_id)
         if truth.charging:
             return CHARGE_CHARGING
         if truth.depleted:

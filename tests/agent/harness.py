@@ -67,8 +67,7 @@ class Fleet:
     def wait_done(self, robot_id: int, items: int, timeout_s: float = 120.0) -> bool:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            status = self.ground.status(robot_id)
-            if len(status.items_reached) >= items and status.mission_seq == items - 1:
+            if self.ground.status(robot_id).mission_done(items):
                 return True
             time.sleep(0.1)
         return False
