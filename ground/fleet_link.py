@@ -34,7 +34,11 @@ MISSION_TIMEOUT_S = 1.5
 ITEM_TIMEOUT_S = 0.25
 MAX_RETRIES = 5
 COMMAND_TIMEOUT_S = 0.5
-DOWNLOAD_ITEM_RETRIES = 10  # more than the spec's 5: a lossy fleet link should not lose a download
+# More than the spec's 5: on a signed link a reordered packet is also lost (its timestamp is
+# older than the one after it), so at 20 % loss + 10 % reordering a round trip fails about half
+# the time; 21 tries leave a 50-item download a ~1e-5 chance of failing, and a dead link still
+# gives up within about 5 s per item.
+DOWNLOAD_ITEM_RETRIES = 20
 MISSION_PROTOCOL = {"MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK", "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM"}
 MISSION_RESULT_NAMES = {v: k for k, v in vars(mavlink).items() if k.startswith("MAV_MISSION_") and isinstance(v, int)
                         and k not in ("MAV_MISSION_TYPE_MISSION", "MAV_MISSION_TYPE_FENCE", "MAV_MISSION_TYPE_RALLY",
