@@ -37,6 +37,7 @@ class BatteryConfig:
     topup_below_frac: float = 0.50
     topup_within_m: float = 0.35
     margin_min: float = 1.2
+    margin_max: float = 2.5  # crawling past people measures huge J/m; that is not what the next leg costs
 
 
 class BatteryManager:
@@ -95,5 +96,6 @@ class BatteryManager:
         if self._metres >= 0.5:
             ratio = self._measured_j / (self._metres * self.energy_per_m_j)
             if math.isfinite(ratio) and ratio > 0:
-                self.margin = max(self.config.margin_min, 0.7 * self.margin + 0.3 * 1.15 * ratio)
+                learnt = 0.7 * self.margin + 0.3 * 1.15 * ratio
+                self.margin = min(max(self.config.margin_min, learnt), self.config.margin_max)
             self._metres = self._measured_j = 0.0

@@ -60,6 +60,13 @@ CHARGE_WAIT_S = 2.0
 BACKOFF_AFTER_S = 1.0  # an emergency stop longer than this backs the robot off
 BACKOFF_S = 0.5
 SERVICE_MARGIN_S = 0.25  # hold a little past the service time, so the hold is complete whatever the tick phase
+RELEASE_ABOVE_FRAC = 0.30  # a charging robot may give its pad to a waiting one once it holds this much
+RELEASE_LEAD_FRAC = 0.20  # ... and this much more than the waiting one
+CRITICAL_FRAC = 0.08  # a waiting robot this low gets the pad sooner (half the lead, whatever we hold)
+PARK_MIN_M, PARK_MAX_M = STANDOFF_M + 0.10, STANDOFF_M + 0.30  # where a robot done with a pad parks
+GO_ON_SPARE_FRAC = 0.10
+DOCK_GIVE_UP_S = 12.0  # a fine approach that has not reached the pad by then backs out and tries again
+HOLD_OFF_S = 15.0  # a pad given up to another robot is left to it this long (or until it is on it)
 
 
 @dataclass
@@ -73,6 +80,7 @@ class AgentCounters:
     charges: int = 0
     topups: int = 0
     battery_returns: int = 0
+    pad_releases: int = 0
 
 
 class AgentCore:
@@ -101,6 +109,8 @@ class AgentCore:
         self._gripper_sent: bool = False
         self._gripper_result: int | None = None
         self._pullover: tuple[float, float] | None = None
+        self._parking: tuple[float, float] | None = None  # where a robot with nothing to do moves out of the way
+        self._hold_off_pad: tuple[int, float] | None = None  # (charger, until): a pad we gave up, left to another
         self._neighbours: dict[int, tuple[float, float]] = {}
         self._moving_neighbours: set[int] = set()
         self._last_ir = (math.inf,) * 8
@@ -192,6 +202,58 @@ class AgentCore:
     def _pad_taken(self, index: int) -> bool:
         charger = self.scenario.chargers[index]
         return any(math.dist(xy, charger.pose.xy) <= charger.pad_radius_m + 0.02 for xy in self._neighbours.values())
+
+    def _waiting_for_pad(self, index: int) -> list[float]:
+        """Charge fractions of the stopped neighbours waiting at this pad's standoff (NaN: not heard)."""
+        charger = self.scenario.chargers[index]
+        return [self.vehicle.neighbours[nid].battery_frac for nid, xy in self._neighbours.items()
+                if charger.pad_radius_m + 0.02 < math.dist(xy, charger.pose.xy) <= STANDOFF_M + 0.06
+                and nid not in self._moving_neighbours]
+
+    def _should_release_pad(self, index: int) -> bool:
+        """Give the pad up to a waiting robot that needs it more (a robot whose charge we have not
+        heard counts as empty): when we can carry on with what comes next and hold
+        ``RELEASE_ABOVE_FRAC`` and ``RELEASE_LEAD_FRAC`` more than it; or, when it is below
+        ``CRITICAL_FRAC`` and would run flat waiting, as soon as we hold half that lead more
+        (then we wait our turn in its place). Two robots that cannot go on do not swap back and
+        forth: below the critical charge the pad stays with the one on it."""
+        waiting = self._waiting_for_pad(index)
+        if not waiting:
+            return False
+        soc = self.battery.soc_frac
+        neediest = min(w if math.isfinite(w) else 0.0 for w in waiting)
+        if neediest < CRITICAL_FRAC:
+            return soc >= neediest + RELEASE_LEAD_FRAC / 2
+        return soc >= max(RELEASE_ABOVE_FRAC, neediest + RELEASE_LEAD_FRAC) and self._can_go_on()
+
+    def _pad_under_us(self) -> int | None:
+        x, y, _ = self.pose
+        for index, charger in enumerate(self.scenario.chargers):
+            if math.dist((x, y), charger.pose.xy) <= charger.pad_radius_m:
+                return index
+        return None
+
+    def _parking_point(self, index: int, near_m: float = PARK_MIN_M, far_m: float = PARK_MAX_M) -> tuple[float, float]:
+        """A free cell ``near_m``..``far_m`` from the pad, as far as possible from the robots waiting there."""
+        grid = self.scenario.grid
+        pad = self._charger_xy(index)
+        waiting = [xy for xy in self._neighbours.values() if math.dist(xy, pad) <= STANDOFF_M + 0.10]
+        here = grid.cell_of(*pad)
+        span = int(math.ceil(far_m / grid.cell_m)) + 1
+        best, best_score = pad, -math.inf
+        for dr in range(-span, span + 1):
+            for dc in range(-span, span + 1):
+                cell = (here[0] + dr, here[1] + dc)
+                if not grid.is_free(cell):
+                    continue
+                xy = grid.center_of(cell)
+                d = math.dist(xy, pad)
+                if not near_m <= d <= far_m or not self.battery.distance_m(xy, pad) < 2.0 * far_m:
+                    continue
+                score = min((math.dist(xy, w) for w in waiting), default=1.0) - 0.5 * d
+                if score > best_score:
+                    best, best_score = xy, score
+        return best
 
     # -- the tick -------------------------------------------------------------------------
 
@@ -290,6 +352,7 @@ class AgentCore:
         for name, value in self.vehicle.requests:
             if name == "mission_start":
                 self.nav.leg = None
+                self._parking = None
                 self._resume_item = None
             elif name == "rtl":
                 self._go_charge(self._home_index(), self.battery.config.target_frac, after="ready", why="return commanded")
@@ -368,6 +431,35 @@ class AgentCore:
             self._yield_command = (0.0, 0.0)
         return True
 
+    def _make_way(self, x: float, y: float, yaw: float) -> tuple[float, float] | None:
+        """A robot with nothing to do is in the way of those at work: it leaves a pad another
+        robot waits for, and pulls over for a robot driving toward it (a finished robot must not
+        sit on a drop zone or in an aisle). Wheel speeds while moving, else None."""
+        if self._parking is None:
+            pad = self._pad_under_us()
+            if pad is not None and (self._waiting_for_pad(pad) or self.battery.soc_frac >= self.battery.config.target_frac):
+                self._parking = self._parking_point(pad)  # charged and idle: leave the pad free for others
+                self._event(f"leaving pad {self.scenario.chargers[pad].id} free: parking at "
+                            f"({self._parking[0]:.2f}, {self._parking[1]:.2f})")
+        if self._parking is None:
+            coming = {}
+            for nid, (nx, ny) in self._neighbours.items():
+                n = self.vehicle.neighbours[nid]
+                d = math.dist((nx, ny), (x, y))
+                if nid in self._moving_neighbours and d < YIELD_DISTANCE_M and n.vx_mps * (x - nx) + n.vy_mps * (y - ny) > 0:
+                    coming[nid] = (nx, ny)
+            if coming:
+                nid = min(coming, key=lambda k: math.dist(coming[k], (x, y)))
+                self._parking = self._pullover_point(x, y, coming[nid])
+                self.counters.yields += 1
+                self._event(f"robot {nid} coming: making way to ({self._parking[0]:.2f}, {self._parking[1]:.2f})")
+        if self._parking is None:
+            return None
+        if math.dist((x, y), self._parking) > 0.015:
+            return steer_to(x, y, yaw, *self._parking, speed_frac=0.5, slow_within_m=0.03)
+        self._parking = None
+        return None
+
     def _pullover_point(self, x: float, y: float, other: tuple[float, float]) -> tuple[float, float]:
         """The free cell near us farthest to the side of the line toward the other robot."""
         grid = self.scenario.grid
@@ -397,6 +489,9 @@ class AgentCore:
         mission = self.vehicle.mission
         items = self._items()
         if mode == AgentMode.READY and self.vehicle.state.armed and math.isfinite(self.battery.soc_frac):
+            making_way = self._make_way(x, y, yaw)
+            if making_way is not None:
+                return making_way[0], making_way[1], None
             home = self._charger_xy(self._home_index())
             if math.dist((x, y), home) > 0.05:
                 needed = self.battery.needed_j((x, y), [], 0.0, home) + 60.0 * self.battery.idle_w
@@ -458,8 +553,17 @@ class AgentCore:
             index = self._charger if self._charger is not None else self._home_index()
             pad = self._charger_xy(index)
             if mode == AgentMode.RETURNING:
+                if self._parking is not None:  # off the pad we gave up, to the standoff
+                    if math.dist((x, y), self._parking) > 0.015:
+                        left, right = steer_to(x, y, yaw, *self._parking, speed_frac=0.5, slow_within_m=0.03)
+                        return left, right, None
+                    self._parking = None
+                hold = self._hold_off_pad
                 taken = self._pad_taken(index)
-                if taken and self._after_charge in ("resume", "ready"):
+                if hold is not None and (taken or self.now_s > hold[1] or hold[0] != index):
+                    self._hold_off_pad = hold = None  # the other robot is on it (or never came)
+                taken = taken or hold is not None
+                if taken:  # a free pad beats a queue, even when the ground assigned this one
                     other = self._free_reachable_charger(index)
                     if other is not None:
                         self._charger = index = other
@@ -474,6 +578,12 @@ class AgentCore:
                     self._set_mode(AgentMode.DOCKING, f"at charger {self.scenario.chargers[index].id}")
                 return left, right, None
             if math.dist((x, y), pad) > DOCK_TOLERANCE_M:
+                if self.now_s - self._phase_started_s > DOCK_GIVE_UP_S and not self.mode_redock:
+                    self._event("docking blocked: backing out to try again", 3)
+                    self._backoff_until_s = self.now_s + 2 * BACKOFF_S
+                    self.nav.leg = None
+                    self._set_mode(AgentMode.RETURNING, "docking blocked")
+                    return 0.0, 0.0, None
                 left, right = steer_to(x, y, yaw, *pad, speed_frac=0.3, slow_within_m=0.03)
                 return left, right, None
             if getattr(self, "mode_redock", False):
@@ -490,6 +600,19 @@ class AgentCore:
                 self.vehicle.state.mode = AgentMode.DOCKING  # crept off the pad centre: settle again, quietly
                 return 0.0, 0.0, None
             charging = self.vehicle.state.charge_state == mavlink.MAV_BATTERY_CHARGE_STATE_CHARGING
+            if self._should_release_pad(index):
+                self.counters.pad_releases += 1
+                self._say(mavlink.MAV_SEVERITY_INFO, f"giving pad {self.scenario.chargers[index].id} to a robot that needs "
+                          f"it more (at {self.battery.soc_frac:.0%})")
+                if self._can_go_on():
+                    self._done_charging()
+                    return 0.0, 0.0, None
+                # not enough to carry on: swap places with it and wait our turn at the standoff
+                self._parking = self._parking_point(index, STANDOFF_M - 0.02, STANDOFF_M + 0.04)
+                self._hold_off_pad = (index, self.now_s + HOLD_OFF_S)
+                self.nav.leg = None
+                self._set_mode(AgentMode.RETURNING, "pad given up: waiting our turn")
+                return 0.0, 0.0, None
             if self.battery.soc_frac >= self._charge_target - 1e-3 or (
                     not charging and self.now_s - self._phase_started_s > CHARGE_WAIT_S and self.battery.soc_frac > 0.98):
                 self._done_charging()
@@ -537,14 +660,32 @@ class AgentCore:
                 break  # a charge stop ahead: only the way to it has to be covered
         return points, service
 
+    def _needed_for(self, item_index: int, charger_index: int) -> float:
+        """Energy [J] to reach item ``item_index`` (if it is a point), serve it, and reach the charger."""
+        items = self._items()
+        item = items[item_index] if item_index < len(items) else None
+        if item is None or item.command != mavlink.MAV_CMD_NAV_WAYPOINT:
+            return 0.0
+        return self.battery.needed_j(self.pose[:2], [(item.x_m, item.y_m)], item.param1, self._charger_xy(charger_index))
+
+    def _can_go_on(self) -> bool:
+        """After a charge cut short: is there clearly enough (``GO_ON_SPARE_FRAC`` to spare, so
+        that the next item's check does not send us straight back) to carry on with what comes next?"""
+        after = self._after_charge
+        spare = GO_ON_SPARE_FRAC * self.battery.capacity_j
+        if after == "resume" and self._resume_item is not None:
+            return not self.battery.must_charge(self._needed_for(self._resume_item, self._charger_for_return()) + spare)
+        if after == "next":
+            nxt = self.vehicle.mission.current + 1
+            return not self.battery.must_charge(self._needed_for(nxt, self._charger_for_return()) + spare)
+        return True
+
     def _battery_low(self, item_index: int) -> bool:
         """Turn back now if going on to item ``item_index`` would leave too little to reach a charger."""
         if self.battery.soc_frac >= 0.97:
             return False  # full: nothing to gain by charging first
-        item = self._items()[item_index]
-        point = (item.x_m, item.y_m)
         index = self._charger_for_return()
-        needed = self.battery.needed_j(self.pose[:2], [point], item.param1, self._charger_xy(index))
+        needed = self._needed_for(item_index, index)
         if not self.battery.must_charge(needed):
             return False
         self.counters.battery_returns += 1

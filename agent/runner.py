@@ -49,6 +49,7 @@ def _write_stats(path: Path, core: AgentCore, tick_s: list[float], log) -> None:
         "emergency_stops": core.counters.emergency_stops, "detections": core.counters.detections,
         "camera_detections": core.counters.camera_detections, "actor_ticks": core.counters.actor_ticks,
         "battery_returns": core.counters.battery_returns, "charges": core.counters.charges,
+        "pad_releases": core.counters.pad_releases, "battery_margin": round(core.battery.margin, 3),
         "log_messages": log.messages if log else 0,
         "log_total_mean_ms": (log.seconds_spent * 1e3 / n) if log else 0.0,  # all MCAP writes, MAVLink included
     }

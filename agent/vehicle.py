@@ -83,6 +83,7 @@ class Neighbour:
     vy_mps: float
     seen_s: float  # wall clock when it arrived
     time_boot_ms: int = 0  # the neighbour's own (simulation) time of the position
+    battery_frac: float = math.nan  # from its relayed BATTERY_STATUS
 
 
 @dataclass
@@ -245,7 +246,14 @@ class VehicleEndpoint:
             return
         if kind == "LOCAL_POSITION_NED" and source != self.robot_id:
             x, y, _ = (message.y, message.x, 0.0)
-            self.neighbours[source] = Neighbour(source, x, y, message.vy, message.vx, now, message.time_boot_ms)
+            known = self.neighbours.get(source)
+            self.neighbours[source] = Neighbour(source, x, y, message.vy, message.vx, now, message.time_boot_ms,
+                                                known.battery_frac if known else math.nan)
+            return
+        if kind == "BATTERY_STATUS" and source != self.robot_id:  # relayed too: who needs a charger most
+            known = self.neighbours.get(source)
+            if known is not None and message.battery_remaining >= 0:
+                known.battery_frac = message.battery_remaining / 100.0
             return
         if not self._for_us(message):
             self.counters.ignored_not_for_us += 1

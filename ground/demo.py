@@ -10,7 +10,7 @@ A child that dies is reported with the path to its log and the demo exits non-ze
 ``run`` is the same ground station attached to a fleet it did not start: the twin and the
 agents are started by hand (see the README), possibly on other machines.
 
-The demo shrinks every battery to ``--battery-wh`` (default 0.05 Wh; a real e-puck has
+The demo shrinks every battery to ``--battery-wh`` (default 0.1 Wh; a real e-puck has
 5 Wh) so that charging shows within a few minutes: the schedule then contains charge
 stops and the agents' battery managers send robots to charge.
 """
@@ -117,6 +117,12 @@ def operate(link: FleetLink, scenario, robot_ids: list[int], plan, timeout_s: fl
             view.update()
             if _all_done(link, totals):
                 return True
+            stranded = [rid for rid, total in totals.items()
+                        if total and link.status(rid).mode == AgentMode.DEPLETED and not link.status(rid).mission_done(total)]
+            if stranded:
+                print(f"ground: robot{'s' if len(stranded) > 1 else ''} {', '.join(map(str, stranded))} ran flat "
+                      "before finishing; stopping", file=sys.stderr, flush=True)
+                return False
             time.sleep(0.1)
         return False
     finally:
@@ -143,7 +149,7 @@ def demo(argv: list[str]) -> int:
     parser.add_argument("--robots", type=int, default=3, help="how many of the scenario's robots (default: %(default)s)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the twin and the scheduler (default: %(default)s)")
     parser.add_argument("--out", type=Path, default=None, help="run folder (default: runs/demo-SCENARIO-TIME)")
-    parser.add_argument("--battery-wh", type=float, default=0.05,
+    parser.add_argument("--battery-wh", type=float, default=0.1,
                         help="battery capacity for every robot, to see charging in minutes; 0 keeps the scenario's "
                              "(default: %(default)s)")
     parser.add_argument("--algorithm", default="mopfoa", help="scheduler (default: %(default)s)")
@@ -212,6 +218,9 @@ def demo(argv: list[str]) -> int:
     print(f"summary {out / 'summary.json'}; plots {out / 'paths.png'}, {out / 'soc.png'}, {out / 'front.png'}")
     if exit_code:
         return exit_code
+    if summary["battery_depletions"]:
+        print(f"demo: {summary['battery_depletions']} battery depletion(s): a robot must never run flat", file=sys.stderr)
+        return 1
     return 0 if ok else 1
 
 

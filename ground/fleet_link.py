@@ -6,7 +6,9 @@ heartbeat at 1 Hz to every robot it knows, marks a robot lost after ``lost_after
 without a heartbeat (and found when it returns), and relays each robot's
 ``LOCAL_POSITION_NED`` to the other robots unchanged (MAVLink routing: the relayed
 packet keeps its source system id and its signature), at most ``relay_hz`` per robot in
-the robot's own (simulation) time, which its ``time_boot_ms`` carries.
+the robot's own (simulation) time, which its ``time_boot_ms`` carries, and each
+``BATTERY_STATUS`` (1 Hz) the same way, so that robots sharing a charger know which of
+them needs it most.
 
 Clients (called from any thread) upload and download missions and send commands with
 the protocol's timeouts and retries, and raise typed errors: ``MissionRejected(item,
@@ -238,14 +240,11 @@ class FleetLink:
             if message.time_boot_ms - status.last_relay_ms >= self.relay_period_s * 1000 or \
                     message.time_boot_ms < status.last_relay_ms:
                 status.last_relay_ms = message.time_boot_ms
-                raw = bytes(message.get_msgbuf())
-                for other in list(self.robots.values()):
-                    if other.system_id != source and not other.lost:
-                        self.endpoint.send(raw, other.address)
-                        self.stats.relayed += 1
+                self._relay(source, message)
         elif kind == "ATTITUDE":
             status.yaw_rad = math.pi / 2 - message.yaw
         elif kind == "BATTERY_STATUS":
+            self._relay(source, message)
             status.battery_frac = message.battery_remaining / 100.0 if message.battery_remaining >= 0 else math.nan
             status.voltage_v = message.voltages[0] / 1000.0 if message.voltages[0] != 65535 else math.nan
             status.charge_state = message.charge_state
@@ -309,6 +308,14 @@ class FleetLink:
                 inbox.get_nowait()
             except queue.Empty:
                 return
+
+    def _relay(self, source: int, message) -> None:
+        """Send a robot's packet on to every other robot unchanged (it keeps its source and signature)."""
+        raw = bytes(message.get_msgbuf())
+        for other in list(self.robots.values()):
+            if other.system_id != source and not other.lost:
+                self.endpoint.send(raw, other.address)
+                self.stats.relayed += 1
 
     def _receive(self, robot_id: int, kinds: set[str], timeout_s: float):
         inbox = self.status(robot_id).inbox
