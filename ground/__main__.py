@@ -22,6 +22,7 @@ from models.errors import EpuckFleetError
 # name -> ("module:function", one-line help). Each function gets the parsed argv rest.
 BENCH_SUITES: dict[str, tuple[str, str]] = {
     "twin": ("ground.bench_twin:run", "real-time factor of the twin: bare physics, in-process, lockstep bridge processes"),
+    "fleet": ("ground.bench_fleet:run", "the demo at 3, 5 and 8 robots, 5 seeds each: success, depletions, collisions, energy, rtf"),
     "agent": ("ground.bench_agent:run", "the agent: tick latency per stage, A* fallback rate, mission success over seeded missions"),
     "link": ("ground.bench_link:run", "fleet link: 32 agents' telemetry loss, ground CPU, 100-item upload latency clean and at 20 % loss"),
     "planning": ("ground.bench_planning:run", "learned planners: PDQN vs DQN steps, generalisation, paper-2 models, ONNX latency"),

@@ -22,6 +22,7 @@ import json
 import math
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
@@ -129,10 +130,14 @@ def operate(link: FleetLink, scenario, robot_ids: list[int], plan, timeout_s: fl
         view.close()
 
 
-def _demo_scenario(name: str, robots: int, battery_wh: float, out: Path) -> Path:
+def _demo_scenario(name: str, robots: int, battery_wh: float, out: Path, tasks: int | None = None) -> Path:
     scenario = load_scenario(name)
+    if robots > len(scenario.robots):
+        raise SystemExit(f"demo: error: scenario {scenario.name} has {len(scenario.robots)} robots; --robots {robots} asks for more")
     document = json.loads(json.dumps(scenario.document))
     document["robots"] = document["robots"][:robots]
+    if tasks is not None:
+        document["tasks"] = document.get("tasks", [])[:tasks]
     if battery_wh > 0:
         for robot in document["robots"]:
             robot["battery_wh"] = battery_wh
@@ -142,51 +147,65 @@ def _demo_scenario(name: str, robots: int, battery_wh: float, out: Path) -> Path
     return path
 
 
-def demo(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="python -m ground demo", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--scenario", default="warehouse", help="shipped name or file (default: %(default)s)")
-    parser.add_argument("--robots", type=int, default=3, help="how many of the scenario's robots (default: %(default)s)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the twin and the scheduler (default: %(default)s)")
-    parser.add_argument("--out", type=Path, default=None, help="run folder (default: runs/demo-SCENARIO-TIME)")
-    parser.add_argument("--battery-wh", type=float, default=0.1,
-                        help="battery capacity for every robot, to see charging in minutes; 0 keeps the scenario's "
-                             "(default: %(default)s)")
-    parser.add_argument("--algorithm", default="mopfoa", help="scheduler (default: %(default)s)")
-    parser.add_argument("--budget", type=int, default=2000, help="scheduler evaluations (default: %(default)s)")
-    parser.add_argument("--timeout-s", type=float, default=170.0, help="wall-clock limit for the missions (default: %(default)s)")
-    args = parser.parse_args(argv)
+@dataclass
+class DemoConfig:
+    scenario: str = "warehouse"  # shipped name or file
+    robots: int = 3  # how many of the scenario's robots
+    seed: int = 0  # the twin's and the scheduler's
+    out: Path | None = None  # run folder; default runs/demo-SCENARIO-TIME
+    battery_wh: float = 0.1  # every robot's capacity (0 keeps the scenario's)
+    tasks: int | None = None  # only the scenario's first N tasks
+    algorithm: str = "mopfoa"
+    budget: int = 2000  # scheduler evaluations
+    timeout_s: float = 170.0  # wall-clock limit for the missions
+    plots: bool = True
+    live_view: bool = True  # the fleet view (a live table on a terminal, lines otherwise)
+
+
+@dataclass
+class DemoResult:
+    exit_code: int  # 0 every task done and nobody ran flat; 1 not; 3 a process died; 130 interrupted
+    out: Path
+    summary: dict | None = None
+    error: str = ""
+
+
+def run_demo(config: DemoConfig) -> DemoResult:
+    """Start the fleet, schedule, dispatch, watch, shut down, summarise from the twin's truth."""
     from ground.dispatch import plan_fleet
     from ground.summary import build_summary, plot_paths, plot_soc, read_truth
 
     started = time.monotonic()
-    out = args.out or Path("runs") / f"demo-{args.scenario}-{time.strftime('%Y%m%d-%H%M%S')}"
+    out = config.out or Path("runs") / f"demo-{Path(config.scenario).stem}-{time.strftime('%Y%m%d-%H%M%S')}"
     out.mkdir(parents=True, exist_ok=True)
     key_path = out / "fleet.key"
     key = SigningKey.generate()
     key.save(key_path, overwrite=True)
     key = SigningKey.load(key_path)
-    scenario_path = _demo_scenario(args.scenario, args.robots, args.battery_wh, out)
+    scenario_path = _demo_scenario(config.scenario, config.robots, config.battery_wh, out, config.tasks)
     scenario = load_scenario(scenario_path)
     robot_ids = [r.id for r in scenario.robots]
-    print(f"demo: {scenario.name}, {len(robot_ids)} robots, run folder {out}, signing key {key.fingerprint()}", flush=True)
-    plan = plan_fleet(scenario, args.algorithm, args.budget, args.seed)
+    print(f"demo: {scenario.name}, {len(robot_ids)} robots, {len(scenario.tasks)} tasks, run folder {out}, "
+          f"signing key {key.fingerprint()}", flush=True)
+    plan = plan_fleet(scenario, config.algorithm, config.budget, config.seed)
     for line in plan.describe(scenario):
         print("demo: " + line, flush=True)
     ok = False
     exit_code = 0
+    error = ""
     with FleetLink(key, host="127.0.0.1", port=0) as link:
         procs = FleetProcesses(str(scenario_path), robot_ids, link.port, key_path, out,
-                               twin_args=["--seed", str(args.seed)])
+                               twin_args=["--seed", str(config.seed)])
         view = None
         try:
             procs.start()
             link.wait_for_robots(robot_ids, timeout_s=60)
-            view = FleetView(link, robot_ids, {}, scenario)
+            view = FleetView(link, robot_ids, {}, scenario) if config.live_view else _QuietView()
             link.on_event = lambda rid, text: view.note(rid, text)
-            ok = operate(link, scenario, robot_ids, plan, args.timeout_s, procs.check, view)
-        except ProcessError as error:
-            print(f"demo: error: {error}", file=sys.stderr)
+            ok = operate(link, scenario, robot_ids, plan, config.timeout_s, procs.check, view)
+        except ProcessError as failure:
+            error = str(failure)
+            print(f"demo: error: {failure}", file=sys.stderr, flush=True)
             exit_code = 3
         except KeyboardInterrupt:
             print("demo: interrupted; shutting down", file=sys.stderr)
@@ -197,31 +216,71 @@ def demo(argv: list[str]) -> int:
             report = procs.stop()
     if report is None:
         print(f"demo: the twin wrote no report; see {out / 'twin.log'}", file=sys.stderr)
-        return exit_code or 3
+        return DemoResult(exit_code or 3, out, None, error or "no twin report")
     wall = time.monotonic() - started
     truth = out / "twin" / "truth.mcap"
     summary = build_summary(report, truth, {"wall_time_s": round(wall, 2), "missions_finished": ok,
                                             "scheduler": plan.algorithm, "chosen_objectives": plan.front[plan.chosen].tolist()})
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    poses, battery = read_truth(truth)
-    plot_paths(scenario, poses, out / "paths.png")
-    plot_soc(battery, out / "soc.png")
-    from ground.scheduling.plotting import plot_front
+    if config.plots:
+        poses, battery = read_truth(truth)
+        plot_paths(scenario, poses, out / "paths.png")
+        plot_soc(battery, out / "soc.png")
+        from ground.scheduling.plotting import plot_front
 
-    plot_front(plan.front, plan.chosen, out / "front.png", title=f"{plan.algorithm} on {scenario.name}")
+        plot_front(plan.front, plan.chosen, out / "front.png", title=f"{plan.algorithm} on {scenario.name}")
     print(f"\ntasks {summary['tasks_completed']}/{summary['tasks_total']} (success {summary['success_rate']:.0%}), "
           f"path {summary['path_length_m']:.1f} m, energy {summary['energy_j']:.0f} J, idle {summary['idle_time_s']:.0f} s, "
           f"charged {summary['charge_time_s']:.0f} s ({summary['charge_cost']:.6f} {summary['currency'] or ''}) by robots "
           f"{', '.join(summary['robots_that_charged']) or 'none'}\ncollisions static {summary['collisions_static']} robot "
           f"{summary['collisions_robot']} person {summary['collisions_person']}, depletions {summary['battery_depletions']}, "
           f"sim {summary['sim_time_s']:.0f} s in {wall:.0f} s wall (rtf {report['rtf']})")
-    print(f"summary {out / 'summary.json'}; plots {out / 'paths.png'}, {out / 'soc.png'}, {out / 'front.png'}")
-    if exit_code:
-        return exit_code
-    if summary["battery_depletions"]:
+    if config.plots:
+        print(f"summary {out / 'summary.json'}; plots {out / 'paths.png'}, {out / 'soc.png'}, {out / 'front.png'}")
+    if not exit_code and summary["battery_depletions"]:
         print(f"demo: {summary['battery_depletions']} battery depletion(s): a robot must never run flat", file=sys.stderr)
-        return 1
-    return 0 if ok else 1
+        exit_code = 1
+    if not exit_code and (not ok or summary["tasks_completed"] < summary["tasks_total"]):
+        print(f"demo: {summary['tasks_completed']} of {summary['tasks_total']} tasks done by the twin's account"
+              + ("" if ok else "; the missions did not finish in time"), file=sys.stderr)
+        exit_code = 1
+    return DemoResult(exit_code, out, summary, error)
+
+
+class _QuietView:
+    def note(self, robot_id: int, text: str) -> None:
+        pass
+
+    def update(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def demo(argv: list[str]) -> int:
+    defaults = DemoConfig()
+    parser = argparse.ArgumentParser(prog="python -m ground demo", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--scenario", default=defaults.scenario, help="shipped name or file (default: %(default)s)")
+    parser.add_argument("--robots", type=int, default=defaults.robots, help="how many of the scenario's robots (default: %(default)s)")
+    parser.add_argument("--seed", type=int, default=defaults.seed, help="seed of the twin and the scheduler (default: %(default)s)")
+    parser.add_argument("--out", type=Path, default=None, help="run folder (default: runs/demo-SCENARIO-TIME)")
+    parser.add_argument("--battery-wh", type=float, default=defaults.battery_wh,
+                        help="battery capacity for every robot, to see charging in minutes; 0 keeps the scenario's "
+                             "(default: %(default)s)")
+    parser.add_argument("--tasks", type=int, default=None, help="only the scenario's first N tasks (default: all)")
+    parser.add_argument("--algorithm", default=defaults.algorithm, help="scheduler (default: %(default)s)")
+    parser.add_argument("--budget", type=int, default=defaults.budget, help="scheduler evaluations (default: %(default)s)")
+    parser.add_argument("--timeout-s", type=float, default=defaults.timeout_s,
+                        help="wall-clock limit for the missions (default: %(default)s)")
+    parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    args = parser.parse_args(argv)
+    if args.robots < 1 or (args.tasks is not None and args.tasks < 1):
+        parser.error("--robots and --tasks must be at least 1")
+    result = run_demo(DemoConfig(args.scenario, args.robots, args.seed, args.out, args.battery_wh, args.tasks,
+                                 args.algorithm, args.budget, args.timeout_s, plots=not args.no_plots))
+    return result.exit_code
 
 
 def run(argv: list[str]) -> int:

@@ -81,6 +81,8 @@ class FleetProcesses:
             command += self.agent_args.get(rid, [])
             self.agents[rid] = subprocess.Popen(command, cwd=ROOT, env=self._env(), stdout=subprocess.DEVNULL,
                                                 stderr=self._log(f"agent-{rid}.log"), preexec_fn=_die_with_parent)
+        pids = {"twin": self.twin.pid, **{f"agent-{rid}": proc.pid for rid, proc in self.agents.items()}}
+        (self.out_dir / "processes.json").write_text(json.dumps(pids, indent=2) + "\n")
 
     def check(self) -> None:
         """Raise if any child has died."""

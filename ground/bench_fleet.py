@@ -1,0 +1,71 @@
+"""``python -m ground bench fleet``: the whole demo at fleet sizes 3, 5 and 8, five seeds each.
+
+Each run is ``python -m ground demo`` on ``warehouse`` (twin, one agent process per robot,
+the ground station, MOPFOA, 0.1 Wh batteries so that robots charge), judged by the twin's
+ground truth: success is every task done; depletions and collisions are the twin's
+counts; the real-time factor is simulated over wall-clock seconds of the whole run.
+``--quick`` runs one seed at 3 robots.
+
+Figures (stable names): ``fleet_success_N`` (mean task success rate at size N),
+``fleet_all_done_N`` (share of runs with every task done and nobody flat),
+``fleet_depletions_total``, ``fleet_collisions_static_total``,
+``fleet_collisions_robot_total``, ``fleet_collisions_person_total``, ``fleet_energy_j_N``
+(mean), ``fleet_rtf_N`` (mean), ``fleet_wall_s_N`` (mean) and ``runs`` (one row per run).
+"""
+
+from __future__ import annotations
+
+import statistics
+import tempfile
+from pathlib import Path
+
+from ground.demo import DemoConfig, run_demo
+
+SIZES = (3, 5, 8)
+SEEDS = (0, 1, 2, 3, 4)
+
+
+def run(quick: bool = False) -> dict:
+    sizes, seeds = ((3,), (0,)) if quick else (SIZES, SEEDS)
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="bench-fleet-") as tmp:
+        for size in sizes:
+            for seed in seeds:
+                out = Path(tmp) / f"robots-{size}-seed-{seed}"
+                result = run_demo(DemoConfig(robots=size, seed=seed, out=out, plots=False, live_view=False))
+                s = result.summary or {}
+                row = {"robots": size, "seed": seed, "exit_code": result.exit_code, "error": result.error,
+                       **{k: s.get(k) for k in ("tasks_completed", "tasks_total", "success_rate", "battery_depletions",
+                                                "collisions_static", "collisions_robot", "collisions_person", "energy_j",
+                                                "sim_time_s", "wall_time_s", "rtf", "charge_time_s")},
+                       "robots_that_charged": len(s.get("robots_that_charged", []))}
+                rows.append(row)
+                print(f"bench fleet: {size} robots, seed {seed}: exit {result.exit_code}, tasks "
+                      f"{row['tasks_completed']}/{row['tasks_total']}, depletions {row['battery_depletions']}, "
+                      f"static collisions {row['collisions_static']}, rtf {row['rtf']}, wall {row['wall_time_s']} s", flush=True)
+    figures: dict = {"runs": rows}
+
+    def total(key: str) -> int:
+        return int(sum(r[key] or 0 for r in rows))
+
+    for size in sizes:
+        mine = [r for r in rows if r["robots"] == size]
+        figures[f"fleet_success_{size}"] = round(statistics.fmean(r["success_rate"] or 0.0 for r in mine), 4)
+        figures[f"fleet_all_done_{size}"] = round(statistics.fmean(
+            r["exit_code"] == 0 for r in mine), 4)
+        figures[f"fleet_energy_j_{size}"] = round(statistics.fmean(r["energy_j"] or 0.0 for r in mine), 1)
+        figures[f"fleet_rtf_{size}"] = round(statistics.fmean(r["rtf"] or 0.0 for r in mine), 3)
+        figures[f"fleet_wall_s_{size}"] = round(statistics.fmean(r["wall_time_s"] or 0.0 for r in mine), 1)
+    figures["fleet_depletions_total"] = total("battery_depletions")
+    figures["fleet_collisions_static_total"] = total("collisions_static")
+    figures["fleet_collisions_robot_total"] = total("collisions_robot")
+    figures["fleet_collisions_person_total"] = total("collisions_person")
+    print(f"{'robots':>6} {'success':>8} {'all done':>9} {'energy J':>9} {'rtf':>6} {'wall s':>7}")
+    for size in sizes:
+        print(f"{size:>6} {figures[f'fleet_success_{size}']:8.0%} {figures[f'fleet_all_done_{size}']:9.0%} "
+              f"{figures[f'fleet_energy_j_{size}']:9.0f} {figures[f'fleet_rtf_{size}']:6.1f} {figures[f'fleet_wall_s_{size}']:7.0f}")
+    print(f"depletions {figures['fleet_depletions_total']}, collisions static {figures['fleet_collisions_static_total']} "
+          f"robot {figures['fleet_collisions_robot_total']} person {figures['fleet_collisions_person_total']}")
+    figures["goals"] = {"fleet_success_N": 1.0, "fleet_depletions_total": 0, "fleet_collisions_static_total": 0,
+                        "fleet_rtf_5": ">= 5"}
+    return figures

@@ -1,0 +1,105 @@
+"""The demo end to end, as a user runs it: ``python -m ground demo`` starting the twin and
+one agent process per robot on 127.0.0.1, judged from the twin's MCAP ground truth."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+from mcap.reader import make_reader
+
+ROOT = Path(__file__).resolve().parents[2]
+ENV = dict(os.environ, PYTHONPATH=str(ROOT))
+
+
+def _demo(out: Path, *args: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "ground", "demo", "--out", str(out), *args], cwd=ROOT, env=ENV,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _truth(path: Path) -> dict:
+    """Independent of ``ground.summary``: events, per-robot path length and energy, last time."""
+    events: Counter = Counter()
+    last_xy: dict[str, tuple[float, float]] = {}
+    path_m: dict[str, float] = {}
+    energy: dict[str, float] = {}
+    end_ns = 0
+    with path.open("rb") as f:
+        for _, channel, message in make_reader(f).iter_messages():
+            end_ns = max(end_ns, message.log_time)
+            topic = channel.topic
+            if topic == "/truth/events":
+                event = json.loads(message.data)
+                events[(event["kind"], event.get("detail", ""))] += 1
+            elif topic.startswith("/truth/pose/robot/"):
+                rid = topic.rsplit("/", 1)[1]
+                p = json.loads(message.data)["pose"]["position"]
+                if rid in last_xy:
+                    path_m[rid] = path_m.get(rid, 0.0) + math.dist(last_xy[rid], (p["x"], p["y"]))
+                last_xy[rid] = (p["x"], p["y"])
+            elif topic.startswith("/truth/battery/"):
+                energy[topic.rsplit("/", 1)[1]] = json.loads(message.data)["energy_used_j"]
+    return {"events": events, "path_m": sum(path_m.values()), "energy_j": sum(energy.values()), "end_s": end_ns / 1e9}
+
+
+def test_a_short_demo_completes_every_task_and_its_summary_agrees_with_the_twin(tmp_path):
+    out = tmp_path / "run"
+    proc = _demo(out, "--robots", "2", "--tasks", "3", "--seed", "1")
+    stdout, stderr = proc.communicate(timeout=240)
+    assert proc.returncode == 0, stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("tasks_completed", "tasks_total", "success_rate", "path_length_m", "energy_j", "idle_time_s",
+                "collisions_static", "collisions_robot", "collisions_person", "battery_depletions", "sim_time_s",
+                "wall_time_s", "rtf"):
+        assert key in summary, key
+    assert summary["tasks_completed"] == summary["tasks_total"] == 3 and summary["success_rate"] == 1.0
+    assert summary["battery_depletions"] == 0 and summary["collisions_static"] == 0
+    truth = _truth(out / "twin" / "truth.mcap")
+    events = truth["events"]
+    assert events[("task_done", "")] == summary["tasks_completed"]
+    assert sum(n for (kind, _), n in events.items() if kind == "depleted") == summary["battery_depletions"]
+    for kind in ("static", "robot", "person"):
+        assert events[("collision", kind)] == summary[f"collisions_{kind}"], kind
+    assert math.isclose(truth["path_m"], summary["path_length_m"], rel_tol=0.02, abs_tol=0.05)
+    assert math.isclose(truth["energy_j"], summary["energy_j"], rel_tol=0.02, abs_tol=1.0)
+    assert abs(truth["end_s"] - summary["sim_time_s"]) < 1.0
+    assert math.isclose(summary["rtf"], summary["sim_time_s"] / summary["wall_time_s"], rel_tol=0.5)
+    for png in ("paths.png", "soc.png", "front.png"):
+        assert (out / png).stat().st_size > 10_000, png
+    for rid in (1, 2):  # every agent finished its MCAP log (SIGTERM at the end)
+        with (out / f"agent-{rid}.mcap").open("rb") as f:
+            assert make_reader(f).get_summary() is not None
+    assert "tasks 3/3" in stdout
+
+
+def test_killing_an_agent_mid_demo_makes_the_demo_exit_non_zero_naming_it(tmp_path):
+    out = tmp_path / "run"
+    proc = _demo(out, "--robots", "2", "--no-plots")
+    pids_file = out / "processes.json"
+    deadline = time.monotonic() + 60
+    while not pids_file.exists() and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.1)
+    assert pids_file.exists(), proc.communicate()[1][-3000:]
+    pids = json.loads(pids_file.read_text())
+    deadline = time.monotonic() + 60  # until the missions are under way
+    while not (out / "agent-2.mcap").exists() or (out / "agent-2.mcap").stat().st_size < 20_000:
+        assert time.monotonic() < deadline and proc.poll() is None
+        time.sleep(0.1)
+    os.kill(pids["agent-2"], signal.SIGKILL)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode not in (0, None)
+    assert "agent 2" in stderr and str(out / "agent-2.log") in stderr
+    for name in ("twin", "agent-1"):  # the others were shut down
+        try:
+            os.kill(pids[name], 0)
+            alive = Path(f"/proc/{pids[name]}/stat").read_text().split()[2] != "Z"
+        except ProcessLookupError:
+            alive = False
+        assert not alive, name
