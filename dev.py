@@ -59,7 +59,7 @@ def main(argv: list[str]) -> int:
     ensure_venv()
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     if command == "demo":
-        args = [str(PYTHON), "-m", "twin", "run", "--scenario", "warehouse", *rest]
+        args = [str(PYTHON), "-m", "ground", "demo", *rest]  # the fleet demo; extra args go to it
     elif command == "test":
         args = [str(PYTHON), "-m", "pytest", "-n", "2", "-q", *rest]
     elif command == "setup":

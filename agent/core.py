@@ -56,6 +56,9 @@ STANDOFF_M = 0.16
 YIELD_DISTANCE_M = 0.30
 NEIGHBOUR_RADIUS_M = 0.6
 GRIPPER_WAIT_S = 1.0
+GRIPPER_TRIES = 2  # resend a gripper command that got no answer this many times
+REGRABS = 2  # after a failed grab, close in on the pick point and try again this many times
+REGRAB_TOLERANCE_M = 0.012
 CHARGE_WAIT_S = 2.0
 BACKOFF_AFTER_S = 1.0  # an emergency stop longer than this backs the robot off
 BACKOFF_S = 0.5
@@ -108,6 +111,9 @@ class AgentCore:
         self._after_charge: str = "ready"  # "resume", "next", "ready", "hold"
         self._gripper_sent: bool = False
         self._gripper_result: int | None = None
+        self._gripper_tries = 0  # resends after no answer
+        self._regrabs = 0  # re-approaches after a failed grab
+        self._regrab_xy: tuple[float, float] | None = None
         self._pullover: tuple[float, float] | None = None
         self._parking: tuple[float, float] | None = None  # where a robot with nothing to do moves out of the way
         self._hold_off_pad: tuple[int, float] | None = None  # (charger, until): a pad we gave up, left to another
@@ -519,6 +525,8 @@ class AgentCore:
                 return left, right, None
             if item.command == mavlink.MAV_CMD_DO_GRIPPER:
                 self._gripper_sent = False
+                self._gripper_tries = self._regrabs = 0
+                self._regrab_xy = None
                 self._set_mode(AgentMode.SERVICING, f"item {mission.current}: gripper")
                 return 0.0, 0.0, None
             if item.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
@@ -533,12 +541,31 @@ class AgentCore:
                 self._set_mode(AgentMode.READY, "mission complete")
                 return 0.0, 0.0, None
             if item.command == mavlink.MAV_CMD_DO_GRIPPER:
+                grab = item.param2 == mavlink.GRIPPER_ACTION_GRAB
+                if self._regrab_xy is not None:  # closing in on the pick point before trying again
+                    left, right, arrived = self._drive_leg(self._regrab_xy, tolerance=REGRAB_TOLERANCE_M)
+                    if not arrived:
+                        return left, right, None
+                    self._regrab_xy = None
+                    self.nav.leg = None
                 if not self._gripper_sent:
                     self._gripper_sent = True
                     self._gripper_result = None
                     self._phase_started_s = self.now_s
-                    return 0.0, 0.0, item.param2 == mavlink.GRIPPER_ACTION_GRAB
+                    return 0.0, 0.0, grab
                 if self._gripper_result is None and self.now_s - self._phase_started_s < GRIPPER_WAIT_S:
+                    return 0.0, 0.0, None
+                if self._gripper_result is None and self._gripper_tries < GRIPPER_TRIES:  # command or ACK lost: again
+                    self._gripper_tries += 1
+                    self._gripper_sent = False
+                    return 0.0, 0.0, None
+                previous = items[mission.current - 1] if mission.current > 0 else None
+                if (grab and self._gripper_result not in (None, mavlink.MAV_RESULT_ACCEPTED) and self._regrabs < REGRABS
+                        and previous is not None and previous.command == mavlink.MAV_CMD_NAV_WAYPOINT):
+                    self._regrabs += 1
+                    self._regrab_xy = (previous.x_m, previous.y_m)
+                    self._gripper_sent = False
+                    self._event(f"item {mission.current}: grab failed; closing in on the pick point to try again", 3)
                     return 0.0, 0.0, None
                 if self._gripper_result != mavlink.MAV_RESULT_ACCEPTED:
                     self._say(mavlink.MAV_SEVERITY_WARNING, f"item {mission.current}: gripper "

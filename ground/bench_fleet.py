@@ -4,7 +4,8 @@ Each run is ``python -m ground demo`` on ``warehouse`` (twin, one agent process 
 the ground station, MOPFOA, 0.1 Wh batteries so that robots charge), judged by the twin's
 ground truth: success is every task done; depletions and collisions are the twin's
 counts; the real-time factor is simulated over wall-clock seconds of the whole run.
-``--quick`` runs one seed at 3 robots.
+``--quick`` runs one seed at 3 robots. A run that fails is copied to
+``runs/bench-fleet-failures/`` (logs, MCAPs, summary) for replay.
 
 Figures (stable names): ``fleet_success_N`` (mean task success rate at size N),
 ``fleet_all_done_N`` (share of runs with every task done and nobody flat),
@@ -15,6 +16,7 @@ Figures (stable names): ``fleet_success_N`` (mean task success rate at size N),
 
 from __future__ import annotations
 
+import shutil
 import statistics
 import tempfile
 from pathlib import Path
@@ -23,6 +25,7 @@ from ground.demo import DemoConfig, run_demo
 
 SIZES = (3, 5, 8)
 SEEDS = (0, 1, 2, 3, 4)
+FAILURES_DIR = Path("runs") / "bench-fleet-failures"
 
 
 def run(quick: bool = False) -> dict:
@@ -39,6 +42,11 @@ def run(quick: bool = False) -> dict:
                                                 "collisions_static", "collisions_robot", "collisions_person", "energy_j",
                                                 "sim_time_s", "wall_time_s", "rtf", "charge_time_s")},
                        "robots_that_charged": len(s.get("robots_that_charged", []))}
+                if result.exit_code != 0:  # keep what went wrong for a look (replay info/plot/video)
+                    kept = FAILURES_DIR / out.name
+                    shutil.rmtree(kept, ignore_errors=True)
+                    shutil.copytree(out, kept)
+                    row["kept"] = str(kept)
                 rows.append(row)
                 print(f"bench fleet: {size} robots, seed {seed}: exit {result.exit_code}, tasks "
                       f"{row['tasks_completed']}/{row['tasks_total']}, depletions {row['battery_depletions']}, "

@@ -18,6 +18,7 @@ stops and the agents' battery managers send robots to charge.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -303,7 +304,15 @@ def run(argv: list[str]) -> int:
 
     key = load_key_or_insecure(args.key, args.insecure, "ground")
     scenario = load_scenario(args.scenario)
-    robot_ids = [int(r) for r in args.robots.split(",")] if args.robots else [r.id for r in scenario.robots]
+    try:
+        robot_ids = [int(r) for r in args.robots.split(",")] if args.robots else [r.id for r in scenario.robots]
+    except ValueError:
+        parser.error(f"--robots: {args.robots!r} is not a comma-separated list of robot ids")
+    unknown = sorted(set(robot_ids) - {r.id for r in scenario.robots})
+    if unknown:
+        parser.error(f"--robots: {scenario.name} has no robot {', '.join(map(str, unknown))}")
+    # schedule for the robots that are there only (a twin started with --robots N runs the first N)
+    scenario = dataclasses.replace(scenario, robots=tuple(r for r in scenario.robots if r.id in robot_ids))
     plan = plan_fleet(scenario, args.algorithm, args.budget, args.seed)
     for line in plan.describe(scenario):
         print("ground: " + line, flush=True)

@@ -23,7 +23,7 @@ robots:
   - {id: 5, start: {x_m: 2.75, y_m: 1.0, yaw_deg: 180}, home_charger: dock-east, soc_frac: 0.75}
   - {id: 6, start: {x_m: 2.75, y_m: 1.15, yaw_deg: 180}, home_charger: dock-west, soc_frac: 0.65}
   - {id: 7, start: {x_m: 0.45, y_m: 0.40, yaw_deg: 0}, home_charger: dock-west, soc_frac: 0.8}
-  - {id: 8, start: {x_m: 2.75, y_m: 1.60, yaw_deg: 180}, home_charger: dock-east, soc_frac: 0.7}
+  - {id: 8, start: {x_m: 2.45, y_m: 1.62, yaw_deg: 180}, home_charger: dock-east, soc_frac: 0.7}
 drop_zones:
   - {id: bay-north, x_m: 0.2, y_m: 1.8, size_x_m: 0.3, size_y_m: 0.3}
   - {id: bay-south, x_m: 2.8, y_m: 0.2, size_x_m: 0.3, size_y_m: 0.3}
