@@ -62,6 +62,8 @@ REGRAB_TOLERANCE_M = 0.012
 CHARGE_WAIT_S = 2.0
 BACKOFF_AFTER_S = 1.0  # an emergency stop longer than this backs the robot off
 BACKOFF_S = 0.5
+SERVICE_DRIFT_M = 0.04  # pushed farther than this off a hold point: drive back to it
+HOLD_STILL_MPS = 0.015  # moving faster than this during a hold starts the hold again
 SERVICE_MARGIN_S = 0.25  # hold a little past the service time, so the hold is complete whatever the tick phase
 RELEASE_ABOVE_FRAC = 0.30  # a charging robot may give its pad to a waiting one once it holds this much
 RELEASE_LEAD_FRAC = 0.20  # ... and this much more than the waiting one
@@ -572,6 +574,14 @@ class AgentCore:
                               f"{'failed' if self._gripper_result is not None else 'gave no answer'}")
                 self._finish_item()
                 return 0.0, 0.0, None
+            if item.command == mavlink.MAV_CMD_NAV_WAYPOINT:  # a hold must be still, at the point, for its whole time
+                if math.dist((x, y), (item.x_m, item.y_m)) > SERVICE_DRIFT_M:
+                    self._event(f"item {mission.current}: pushed off the point; going back", 3)
+                    self.nav.leg = None
+                    self._set_mode(AgentMode.NAVIGATING, f"item {mission.current}: back to the point")
+                    return 0.0, 0.0, None
+                if math.hypot(self.vehicle.state.vx_mps, self.vehicle.state.vy_mps) > HOLD_STILL_MPS:
+                    self._phase_started_s = self.now_s  # bumped: the hold starts again
             if self.now_s - self._phase_started_s >= item.param1 + SERVICE_MARGIN_S:
                 self._finish_item()
                 self._maybe_topup()

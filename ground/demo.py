@@ -104,9 +104,8 @@ def operate(link: FleetLink, scenario, robot_ids: list[int], plan, timeout_s: fl
     for rid in robot_ids:
         if totals[rid]:
             link.upload_mission(rid, plan.items[rid])
-    for rid in robot_ids:
-        if totals[rid]:
-            link.arm(rid)
+    for rid in robot_ids:  # robots with nothing to do are armed too, so that they can go and charge when low
+        link.arm(rid)
     for rid in robot_ids:
         if totals[rid]:
             link.start_mission(rid)
@@ -119,11 +118,10 @@ def operate(link: FleetLink, scenario, robot_ids: list[int], plan, timeout_s: fl
             view.update()
             if _all_done(link, totals):
                 return True
-            stranded = [rid for rid, total in totals.items()
-                        if total and link.status(rid).mode == AgentMode.DEPLETED and not link.status(rid).mission_done(total)]
-            if stranded:
-                print(f"ground: robot{'s' if len(stranded) > 1 else ''} {', '.join(map(str, stranded))} ran flat "
-                      "before finishing; stopping", file=sys.stderr, flush=True)
+            flat = [rid for rid in robot_ids if link.status(rid).mode == AgentMode.DEPLETED]
+            if flat:  # a robot must never run flat: no point going on
+                print(f"ground: robot{'s' if len(flat) > 1 else ''} {', '.join(map(str, flat))} ran flat; stopping",
+                      file=sys.stderr, flush=True)
                 return False
             time.sleep(0.1)
         return False
