@@ -461,6 +461,10 @@ class AgentCore:
                 self._parking = self._pullover_point(x, y, coming[nid])
                 self.counters.yields += 1
                 self._event(f"robot {nid} coming: making way to ({self._parking[0]:.2f}, {self._parking[1]:.2f})")
+        return self._to_parking(x, y, yaw)
+
+    def _to_parking(self, x: float, y: float, yaw: float) -> tuple[float, float] | None:
+        """Wheel speeds toward ``self._parking`` while it is set and not reached (then cleared), else None."""
         if self._parking is None:
             return None
         if math.dist((x, y), self._parking) > 0.015:
@@ -590,11 +594,9 @@ class AgentCore:
             index = self._charger if self._charger is not None else self._home_index()
             pad = self._charger_xy(index)
             if mode == AgentMode.RETURNING:
-                if self._parking is not None:  # off the pad we gave up, to the standoff
-                    if math.dist((x, y), self._parking) > 0.015:
-                        left, right = steer_to(x, y, yaw, *self._parking, speed_frac=0.5, slow_within_m=0.03)
-                        return left, right, None
-                    self._parking = None
+                leaving = self._to_parking(x, y, yaw)  # off the pad we gave up, to the standoff
+                if leaving is not None:
+                    return leaving[0], leaving[1], None
                 hold = self._hold_off_pad
                 taken = self._pad_taken(index)
                 if hold is not None and (taken or self.now_s > hold[1] or hold[0] != index):

@@ -130,9 +130,7 @@ def operate(link: FleetLink, scenario, robot_ids: list[int], plan, timeout_s: fl
 
 
 def _demo_scenario(name: str, robots: int, battery_wh: float, out: Path, tasks: int | None = None) -> Path:
-    scenario = load_scenario(name)
-    if robots > len(scenario.robots):
-        raise SystemExit(f"demo: error: scenario {scenario.name} has {len(scenario.robots)} robots; --robots {robots} asks for more")
+    scenario = load_scenario(name).with_robots(robots)  # a ScenarioError names the count it has
     document = json.loads(json.dumps(scenario.document))
     document["robots"] = document["robots"][:robots]
     if tasks is not None:
