@@ -386,8 +386,8 @@ class VehicleEndpoint:
         if not self.failsafe.enabled or self._gcs_heartbeat_s is None:
             return
         silent = now - self._gcs_heartbeat_s
+        # The mode changes before the flag does: another thread that sees the flag sees the mode too.
         if not self.failsafe_active and silent >= self.failsafe.timeout_s:
-            self.failsafe_active = True
             action = self.failsafe.action
             self.statustext(mavlink.MAV_SEVERITY_CRITICAL,
                             f"failsafe: no ground heartbeat for {silent:.1f} s, action {action}")
@@ -397,13 +397,14 @@ class VehicleEndpoint:
                 self.set_mode(AgentMode.FAILSAFE_HOLD, "link lost")
             elif action == "return" and self.state.armed:
                 self.set_mode(AgentMode.RETURNING, "link lost")
+            self.failsafe_active = True
         elif self.failsafe_active and silent < self.failsafe.timeout_s:
-            self.failsafe_active = False
             self.statustext(mavlink.MAV_SEVERITY_NOTICE, "failsafe cleared: ground heartbeat back")
             self.requests.append(("failsafe_cleared", 0.0))
             if self.state.mode == AgentMode.FAILSAFE_HOLD and self._mode_before_failsafe is not None:
                 self.set_mode(self._mode_before_failsafe, "link back")
             self._mode_before_failsafe = None
+            self.failsafe_active = False
 
     def _report_rejections(self, now: float) -> None:
         stats = self.codec.signing_stats
