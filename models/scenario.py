@@ -28,6 +28,7 @@ import yaml
 
 from models.constants import EPUCK
 from models.errors import ScenarioError
+from models.grid import INFLATION_MARGIN_M
 from models.units import SUFFIX_DIMENSION, UnitError, parse_quantity
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
@@ -642,6 +643,40 @@ def _check_geometry(s: Scenario) -> None:
             raise ScenarioError(
                 src, f"chargers[{i}].pose",
                 f"charger {charger.id!r} at ({charger.pose.x_m:g}, {charger.pose.y_m:g}) is inside {hit}: a robot cannot sit on it",
+            )
+
+    for i, person in enumerate(s.people):
+        if person.path.kind == "random_walk":
+            hit = blocker(*person.start, person.radius_m)
+            if hit:
+                raise ScenarioError(
+                    src, f"people[{i}].path",
+                    f"person {person.id!r} would start at ({person.start[0]:g}, {person.start[1]:g}), inside {hit} "
+                    f"(radius {person.radius_m:g} m): it could never walk away; move the region or give start_m",
+                )
+            continue
+        points = list(person.path.waypoints) + [person.path.waypoints[0]]
+        for (x0, y0), (x1, y1) in zip(points, points[1:]):
+            steps = max(2, int(math.dist((x0, y0), (x1, y1)) / 0.02) + 1)
+            for k in range(steps):
+                x, y = x0 + (x1 - x0) * k / (steps - 1), y0 + (y1 - y0) * k / (steps - 1)
+                hit = blocker(x, y, person.radius_m)
+                if hit:
+                    raise ScenarioError(
+                        src, f"people[{i}].path.waypoints_m",
+                        f"person {person.id!r} walks through {hit} near ({x:.2f}, {y:.2f}) on its way from "
+                        f"({x0:g}, {y0:g}) to ({x1:g}, {y1:g}) (radius {person.radius_m:g} m)",
+                    )
+
+    stand = radius + INFLATION_MARGIN_M  # a task point is where the robot's centre must get to
+    for i, task in enumerate(s.tasks):
+        hit = blocker(task.x_m, task.y_m, stand)
+        if hit:
+            what = f"its clutter item {task.clutter!r}" if task.kind == "collect" else "its point"
+            raise ScenarioError(
+                src, f"tasks[{i}]",
+                f"task {task.id!r}: {what} at ({task.x_m:g}, {task.y_m:g}) is closer than {stand:g} m to {hit}: "
+                f"a robot (body radius {radius:g} m) cannot stand there",
             )
 
     grid = s.grid

@@ -99,7 +99,14 @@ def test_unreachable_task_is_rejected(tmp_path):
     doc["tasks"][6]["position_m"] = [1.0, 0.65]  # on top of shelf-a
     error = _error(tmp_path, doc)
     assert error.field == "tasks[6]"
-    assert "unreachable" in error.reason and "blocked" in error.reason
+    assert "shelf-a" in error.reason and "cannot stand there" in error.reason
+
+
+def test_a_task_point_too_close_to_an_obstacle_is_rejected_even_if_its_cell_is_free(tmp_path):
+    doc = _doc()
+    doc["tasks"][6]["position_m"] = [1.0, 0.74]  # 3 cm from shelf-a's edge: the robot's body cannot get there
+    error = _error(tmp_path, doc)
+    assert error.field == "tasks[6]" and "closer than 0.0405 m to obstacle 'shelf-a'" in error.reason
 
 
 def test_missing_file_and_invalid_yaml_are_clear(tmp_path):
