@@ -41,8 +41,10 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--models", default=None,
                         help="folder with pdqn_general.onnx and vit_detector.onnx and their cards "
                              "(default: the models shipped in models/onnx)")
-    parser.add_argument("--planner", choices=["pdqn", "astar"], default="pdqn",
-                        help="leg planner: the learned PDQN (A* only as its fallback) or A* alone (default: %(default)s)")
+    parser.add_argument("--planner", choices=["pdqn", "pdqn-unshielded", "astar"], default="pdqn",
+                        help="leg planner: the learned PDQN with its move shield (its best move that enters no blocked "
+                             "cell; A* only as its fallback), the PDQN's raw greedy moves (any blocked move falls "
+                             "back to A*), or A* alone (default: %(default)s)")
     parser.add_argument("--perception", choices=["vit", "ir"], default="vit",
                         help="obstacle detection: the shipped ViT on camera frames plus IR, or IR alone (the baseline; "
                              "default: %(default)s)")

@@ -24,6 +24,8 @@ camera rate, neighbours from the ground),
 decide whether a detection is on the route, plan an avoidance move (replan around the
 detected cells; if no way round exists, wait for the obstacle to pass), execute, resume.
 An emergency stop holds the wheels while a front IR reads closer than the stop distance.
+A robot standing still (waiting, holding, stopped) that sees something coming at it on
+its IR drives out of its way (``agent.evasion``): people do not stop for robots.
 Between robots: by default the shipped MADDPG actor (issue 5's ``maddpg_actor.onnx``,
 onnxruntime, the ``coop-local`` observation) drives toward the next waypoint while a
 neighbour relayed by the ground is within 0.6 m; with ``--controller classical`` the
@@ -39,6 +41,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from models.constants import EPUCK
 from models.coop_observation import COOP_V1, build_coop_observation
 from models.fleet import AgentMode
 from models.kinematics import steer_to
@@ -47,6 +50,7 @@ from models.mission_items import MAV_CMD_DOCK_AND_CHARGE, MissionItem
 from models.scenario import Scenario
 
 from agent.battery import BatteryConfig, BatteryManager
+from agent.evasion import Evasion
 from agent.navigator import Navigator
 from agent.perception import ObstacleMemory
 from agent.vehicle import VehicleEndpoint
@@ -71,6 +75,7 @@ CRITICAL_FRAC = 0.08  # a waiting robot this low gets the pad sooner (half the l
 PARK_MIN_M, PARK_MAX_M = STANDOFF_M + 0.10, STANDOFF_M + 0.30  # where a robot done with a pad parks
 GO_ON_SPARE_FRAC = 0.10
 DOCK_GIVE_UP_S = 12.0  # a fine approach that has not reached the pad by then backs out and tries again
+EVADE_MODES = (AgentMode.READY, AgentMode.NAVIGATING, AgentMode.SERVICING, AgentMode.RETURNING, AgentMode.RESUMING)
 HOLD_OFF_S = 15.0  # a pad given up to another robot is left to it this long (or until it is on it)
 
 
@@ -86,6 +91,7 @@ class AgentCounters:
     topups: int = 0
     battery_returns: int = 0
     pad_releases: int = 0
+    evasions: int = 0
 
 
 class AgentCore:
@@ -99,6 +105,7 @@ class AgentCore:
         self.actor = actor  # the MADDPG actor: drives instead of the controller while neighbours are near
         self.nav = Navigator(scenario.grid, learned_planner)
         self.nav.on_event = self._nav_event
+        self.evasion = Evasion(scenario.grid)
         self.memory = ObstacleMemory(scenario.grid, scenario.obstacles, (scenario.arena.width_m, scenario.arena.height_m),
                                      clutter_xy=tuple((c.x_m, c.y_m) for c in scenario.clutter),
                                      drop_zones=scenario.drop_zones)
@@ -294,6 +301,7 @@ class AgentCore:
         self._last_ir = frame.ir_m
         self._neighbours = self._fresh_neighbours()
         found = self.memory.sense_ir(x, y, yaw, frame.ir_m, self.now_s)
+        self._ir_found = found
         if frame.jpeg and self.detector is not None:
             bgr = cv2.imdecode(np.frombuffer(frame.jpeg, np.uint8), cv2.IMREAD_COLOR)
             if bgr is not None:
@@ -337,7 +345,25 @@ class AgentCore:
         planning = self.nav.planning_s - planning_before
         self.timing["planning"] += planning
         self.timing["control"] += time.perf_counter() - t_decide - planning
+        st = self.vehicle.state
+        hits = [(d.x_m, d.y_m) for d in self._ir_found
+                if all(math.dist((d.x_m, d.y_m), n) > EPUCK.body_radius_m + 0.03 for n in self._neighbours.values())]
+        evade = self.evasion.step(self.now_s, x, y, yaw, hits, frame.ir_m, math.hypot(st.vx_mps, st.vy_mps),
+                                  self._blocked(), st.armed and self.mode in EVADE_MODES)
+        if evade is not None:
+            if self.evasion.count != self.counters.evasions:
+                self.counters.evasions = self.evasion.count
+                tx, ty = self.evasion._target or (x, y)
+                self._event(f"something coming at us (bearing {self.evasion.last_bearing_deg:.0f} deg): "
+                            f"out of its way to ({tx:.2f}, {ty:.2f})", 3)
+            if self.nav.leg is not None:
+                self.nav.leg.progress_time_s = self.now_s  # getting out of the way is not a stall
+            return evade[0], evade[1], grip
         if self.now_s < self._backoff_until_s:
+            if self.memory.rear_blocked:  # something behind too: stop reversing, replan from here
+                self._backoff_until_s = self.now_s
+                self._event("back-off stopped: obstacle behind", 3)
+                return 0.0, 0.0, grip
             return -2.0, -2.0, grip  # backing away from what stopped us
         if self.memory.emergency and (left + right) > 0:
             if not self._was_emergency:

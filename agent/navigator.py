@@ -8,7 +8,31 @@ blocks the rest of the path (an avoidance replan) or the robot makes no progress
    map plus the detected cells (they are given to it as its ``moving_now`` channel and
    also treated as blocked when checking its moves); the rollout fails on a loop (a cell
    visited ``LOOP_VISITS`` times), a blocked move or too many steps;
-2. if it fails, A* plans that leg instead, and the fallback is counted.
+2. if it fails, A* plans that leg instead, and the fallback is counted;
+3. if no way at all leads past the detections (A* finds none either: a person in a
+   doorway, or so close that every neighbouring cell is marked), there is nothing to plan
+   around and no fallback: the policy plans on the static map and the robot waits where
+   the detections block that path (A* on the static map if the policy fails there, a
+   counted fallback).
+
+The rollout is *shielded* (on by default; ``shield=False`` turns it off): each move is
+the policy's best-valued move among those that stay on the grid, enter no blocked or
+detected cell, cut no corner and go back to a cell this rollout has already visited, and
+"stay" is not among them (the rollout plans on a frozen snapshot of the detections, where
+waiting changes nothing; waiting for a person is the avoidance layer's job). The policy
+was trained without such a mask, so a blocked or looping first choice is its mistake:
+every override is counted (``NavStats.shielded`` of ``NavStats.moves``) and the agent
+bench reports the rate next to the fallback rate, and the unshielded policy on the same
+missions. At a dead end (no allowed move) the rollout steps back one cell and takes the
+next best move there (each step back is counted as an override too). A rollout boxed in
+at its start, or too long, still falls back to A*.
+
+A robot whose centre is inside an obstacle's inflated margin (pushed there, or after a
+corner taken tight) plans from the nearest free cell, and drives to that cell's centre
+first: driving straight to the next corner from inside the margin scraped shelves.
+
+A detection on or next to the goal cell is not planned around (the goal is where the robot
+must be): within ``GOAL_WAIT_M`` of it the robot waits until the detection fades.
 
 The cell path becomes waypoints (cell centres with collinear runs merged, then the exact
 goal point). The controller (``models.kinematics.steer_to``) turns then drives to each
@@ -33,6 +57,8 @@ WAYPOINT_TOLERANCE_M = 0.025
 STALL_S = 4.0
 REPLAN_PERIOD_S = 0.5  # at most this often around the same detections
 LOOP_VISITS = 3
+GOAL_WAIT_M = 0.25  # a detection on the goal cell with the robot this near: wait for it to go
+ESCAPE_CELLS = 3  # a robot pushed into an obstacle's inflated margin plans from the nearest free cell this near
 
 
 @dataclass
@@ -43,6 +69,8 @@ class NavStats:
     replans_avoid: int = 0
     replans_stall: int = 0
     unreachable: int = 0
+    moves: int = 0  # moves the learned policy chose in its rollouts
+    shielded: int = 0  # of those, moves the shield changed (the policy's first choice was blocked or a wait)
 
 
 @dataclass
@@ -57,8 +85,9 @@ class Leg:
 
 
 class Navigator:
-    def __init__(self, grid: OccupancyGrid, learned_planner=None) -> None:
+    def __init__(self, grid: OccupancyGrid, learned_planner=None, shield: bool = True) -> None:
         self.grid = grid
+        self.shield = shield
         self.learned = learned_planner
         self.stats = NavStats()
         self.leg: Leg | None = None
@@ -76,13 +105,28 @@ class Navigator:
         cost = session.observer.cost_m
         if not np.isfinite(cost[start]):
             raise NoPathError(self.grid.center_of(start), goal_xy)
-        limit = int(3 * cost[start] / self.grid.cell_m) + 20
+        limit = int(4 * cost[start] / self.grid.cell_m) + 40  # detours round detections, and steps back
         occ = self.grid.occupied | blocked
         cells, visits, cell = [start], {start: 1}, start
         for _ in range(limit):
             if cell == goal:
                 return cells
-            _, nxt = session.decide(cell, blocked)
+            allowed = None
+            if self.shield:
+                allowed = session.free_moves(cell, occ, allow_stay=False)
+                for k, (dr, dc) in enumerate(session.deltas):
+                    allowed[k] &= (cell[0] + int(dr), cell[1] + int(dc)) not in visits
+                if not allowed.any():  # a dead end: step back along the path and take the next best move there
+                    if len(cells) == 1:
+                        raise EpuckFleetError(f"learned policy is boxed in at {cell}")
+                    cells.pop()
+                    cell = cells[-1]
+                    self.stats.shielded += 1
+                    self.stats.moves += 1
+                    continue
+            _, nxt = session.decide(cell, blocked, allowed=allowed)
+            self.stats.moves += 1
+            self.stats.shielded += session.overridden
             r, c = nxt
             if not (0 <= r < occ.shape[0] and 0 <= c < occ.shape[1]) or occ[r, c] or (
                     r != cell[0] and c != cell[1] and (occ[r, cell[1]] or occ[cell[0], c])):
@@ -97,27 +141,60 @@ class Navigator:
             return cells
         raise EpuckFleetError("learned policy ran out of steps")
 
+    def _escape(self, cell: tuple[int, int]) -> tuple[int, int]:
+        """The nearest statically free cell (``cell`` itself when free; within ``ESCAPE_CELLS``)."""
+        occ = self.grid.occupied
+        if not occ[cell]:
+            return cell
+        rows, cols = occ.shape
+        best, best_d = cell, math.inf
+        for dr in range(-ESCAPE_CELLS, ESCAPE_CELLS + 1):
+            for dc in range(-ESCAPE_CELLS, ESCAPE_CELLS + 1):
+                r, c = cell[0] + dr, cell[1] + dc
+                if 0 <= r < rows and 0 <= c < cols and not occ[r, c] and math.hypot(dr, dc) < best_d:
+                    best, best_d = (r, c), math.hypot(dr, dc)
+        return best
+
     def _plan_cells(self, start_xy, goal_xy, blocked: np.ndarray) -> tuple[list[tuple[int, int]], str]:
-        start = self.grid.cell_of(*start_xy)
+        here = self.grid.cell_of(*start_xy)
+        start = self._escape(here)
+        cells, planner = self._plan_from(start, goal_xy, blocked)
+        return ([here] + cells if start != here else cells), planner
+
+    def _plan_from(self, start, goal_xy, blocked: np.ndarray) -> tuple[list[tuple[int, int]], str]:
         blocked = blocked.copy()
         blocked[start] = False
         goal_cell = self.grid.cell_of(*goal_xy)
         blocked[goal_cell] = False  # a person standing on the goal is waited for, not planned around forever
         self.stats.plans += 1
+        failure = None
         if self.learned is not None:
             try:
                 return self._rollout(start, goal_xy, blocked), "pdqn"
             except EpuckFleetError as error:
-                self.stats.fallbacks += 1
-                self.on_event(f"planner fallback to A*: {error}")
+                failure = error
         try:
-            return astar(self.grid.occupied | blocked, start, goal_cell), "astar"
+            cells = astar(self.grid.occupied | blocked, start, goal_cell)
         except NoPathError:
-            # the detections close the way: plan on the static map and let avoidance wait
-            return astar(self.grid.occupied, start, goal_cell), "astar-static"
+            cells = None
+        if cells is not None:
+            if failure is not None:
+                self.stats.fallbacks += 1
+                self.on_event(f"planner fallback to A*: {failure}")
+            return cells, "astar"
+        # the detections close every way: plan on the static map and let avoidance wait
+        if self.learned is not None:
+            try:
+                return self._rollout(start, goal_xy, np.zeros_like(blocked)), "pdqn-static"
+            except EpuckFleetError as error:
+                self.stats.fallbacks += 1
+                self.on_event(f"planner fallback to A* on the static map: {error}")
+        return astar(self.grid.occupied, start, goal_cell), "astar-static"
 
     def _waypoints(self, cells: list[tuple[int, int]], goal_xy) -> list[tuple[float, float]]:
         points: list[tuple[float, float]] = []
+        if len(cells) > 2 and self.grid.occupied[cells[0]]:
+            points.append(self.grid.center_of(cells[1]))  # out of the inflated margin first, not along it
         for i in range(1, len(cells) - 1):
             a, b, c = cells[i - 1], cells[i], cells[i + 1]
             if (b[0] - a[0], b[1] - a[1]) != (c[0] - b[0], c[1] - b[1]):
@@ -172,6 +249,12 @@ class Navigator:
         if distance <= leg.tolerance_m:
             self.leg = None
             return 0.0, 0.0, True
+        goal_cell = self.grid.cell_of(*leg.goal)
+        r, c = goal_cell
+        near_goal = blocked[max(r - 1, 0):r + 2, max(c - 1, 0):c + 2]  # a detection is the near side of a body
+        if distance < GOAL_WAIT_M and near_goal.any() and self.grid.cell_of(x_m, y_m) != goal_cell:
+            leg.progress_time_s = now_s  # someone stands on the goal: wait short of it, it is not a stall
+            return 0.0, 0.0, False
         if distance < leg.best_distance_m - 0.01:
             leg.best_distance_m = distance
             leg.progress_time_s = now_s
@@ -186,7 +269,7 @@ class Navigator:
             self.stats.replans_avoid += 1
             self.on_event("obstacle on the route: replanning around it")
             self._replan((x_m, y_m), blocked)
-        if leg.planner == "astar-static" and self.path_blocked(blocked, x_m, y_m):
+        if leg.planner in ("pdqn-static", "astar-static") and self.path_blocked(blocked, x_m, y_m):
             return 0.0, 0.0, False  # no way round the detection: wait for it to pass
         while len(leg.waypoints) > 1 and math.dist((x_m, y_m), leg.waypoints[0]) <= WAYPOINT_TOLERANCE_M:
             leg.waypoints.pop(0)  # corners are reached, not cut: the map is inflated by only 5 mm past the body

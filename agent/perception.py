@@ -12,7 +12,8 @@ wedge), known clutter and drop-zone floor markings are dropped: the detector fla
 too, and without this filter missions stalled on phantom obstacles. Neighbours relayed by the ground are marked the same way, every tick.
 
 The emergency stop: any of the four front sensors (ps0, ps1, ps6, ps7) closer than
-``stop_m`` to something stops the wheels until it clears.
+``stop_m`` to something stops the wheels until it clears; the two rear ones (ps3, ps4)
+the same way stop a back-off.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from models.grid import OccupancyGrid
 
 STATIC_MATCH_M = 0.012  # a hit this close to a known obstacle or wall is the static map
 FRONT_SENSORS = (0, 1, 6, 7)
+REAR_SENSORS = (3, 4)
 
 
 @dataclass
@@ -48,6 +50,7 @@ class ObstacleMemory:
     seen_s: np.ndarray = field(init=False)  # last time each cell was seen blocked (-inf never)
     detections: list[Detection] = field(default_factory=list)
     emergency: bool = False
+    rear_blocked: bool = False  # a rear sensor reads closer than the stop distance: no reversing
     clutter_xy: tuple = ()  # known clutter positions: the camera sees them, they are not in the way
     drop_zones: tuple = ()
 
@@ -89,6 +92,7 @@ class ObstacleMemory:
             self._mark(hx, hy, now_s, self.inflate_m)
             found.append(Detection(hx, hy, now_s, "ir"))
         self.emergency = any(math.isfinite(ir_m[i]) and ir_m[i] < self.stop_m for i in FRONT_SENSORS)
+        self.rear_blocked = any(math.isfinite(ir_m[i]) and ir_m[i] < self.stop_m for i in REAR_SENSORS)
         self.detections = (self.detections + found)[-200:]
         return found
 

@@ -45,11 +45,12 @@ def _write_stats(path: Path, core: AgentCore, tick_s: list[float], log) -> None:
         "tick_mean_ms": float(ticks.mean()),
         **{f"{stage}_mean_ms": seconds * 1e3 / n for stage, seconds in core.timing.items()},
         "legs": core.nav.stats.legs, "plans": core.nav.stats.plans, "fallbacks": core.nav.stats.fallbacks,
+        "policy_moves": core.nav.stats.moves, "shielded_moves": core.nav.stats.shielded,
         "replans_avoid": core.nav.stats.replans_avoid, "replans_stall": core.nav.stats.replans_stall,
         "emergency_stops": core.counters.emergency_stops, "detections": core.counters.detections,
         "camera_detections": core.counters.camera_detections, "actor_ticks": core.counters.actor_ticks,
         "battery_returns": core.counters.battery_returns, "charges": core.counters.charges,
-        "pad_releases": core.counters.pad_releases, "battery_margin": round(core.battery.margin, 3),
+        "pad_releases": core.counters.pad_releases, "evasions": core.counters.evasions, "battery_margin": round(core.battery.margin, 3),
         "log_messages": log.messages if log else 0,
         "log_total_mean_ms": (log.seconds_spent * 1e3 / n) if log else 0.0,  # all MCAP writes, MAVLink included
     }
@@ -112,6 +113,7 @@ def run_agent(robot_id: int, scenario: Scenario, bridge_url: str, gcs_url: str, 
                 vehicle.arm_blocker = f"model check failed: {model_error}"
                 print(f"agent {robot_id}: {vehicle.arm_blocker}", file=sys.stderr, flush=True)
             core = AgentCore(scenario, robot_id, vehicle, learned, battery, log, detector, actor)
+            core.nav.shield = planner != "pdqn-unshielded"
             start = scenario.robot(robot_id).start
             vehicle.state.x_m, vehicle.state.y_m = start.x_m, start.y_m
             if model_error:

@@ -5,7 +5,8 @@ clutter, visit points and zero to two people walking), a twin and an agent proce
 a mission built from all of the scenario's tasks in nearest-first order (collect: go,
 grab, go to the drop zone, release; visit: go and hold the service time). Success is
 judged by the twin: every task done, no collision, no depletion. The agent writes its
-own timing (sense to actuate, per stage) and planner figures on exit.
+own timing (sense to actuate, per stage) and planner figures on exit. The unshielded PDQN
+(`--planner pdqn-unshielded`) runs the first missions again as the baseline of the same run.
 """
 
 from __future__ import annotations
@@ -45,13 +46,14 @@ def mission_for(scenario) -> list[MissionItem]:
     return items
 
 
-def run_one(seed: int, key: SigningKey, key_path: Path, out: Path) -> dict:
+def run_one(seed: int, key: SigningKey, key_path: Path, out: Path, planner: str = "pdqn") -> dict:
     spec = f"random:{seed}:1"
     scenario = load_scenario(spec)
     items = mission_for(scenario)
     result = {"seed": seed, "tasks": len(scenario.tasks), "people": len(scenario.people), "done": False}
     with FleetLink(key, host="127.0.0.1", port=0) as ground:
-        procs = FleetProcesses(spec, [1], ground.port, key_path, out / f"seed-{seed}")
+        procs = FleetProcesses(spec, [1], ground.port, key_path, out / f"{planner}-seed-{seed}",
+                               agent_args={1: ["--planner", planner]})
         try:
             procs.start()
             ground.wait_for_robots([1], timeout_s=60)
@@ -84,33 +86,66 @@ def run_one(seed: int, key: SigningKey, key_path: Path, out: Path) -> dict:
     return result
 
 
-def run(quick: bool) -> dict[str, float]:
-    seeds = range(1, 4) if quick else range(1, 101)
+BASELINE_SEEDS = 20  # missions the unshielded PDQN is also run on, for the shield's effect in the same run
+
+
+def _series(planner: str, seeds, key: SigningKey, key_path: Path, out: Path) -> list[dict]:
+    print(f"planner {planner}")
+    print(f"{'seed':>4} {'tasks':>5} {'people':>6} {'done':>5} {'coll.':>5} {'sim s':>6} {'p50 ms':>7} {'p99 ms':>7} "
+          f"{'plans':>5} {'fallb.':>6} {'shield':>6}")
     results = []
+    for seed in seeds:
+        r = run_one(seed, key, key_path, out, planner)
+        s = r["stats"]
+        results.append(r)
+        print(f"{seed:>4} {r['tasks']:>5} {r['people']:>6} {str(r['success']):>5} {r.get('collisions', -1):>5} "
+              f"{r.get('sim_time_s', 0):6.1f} {s.get('tick_p50_ms', math.nan):7.2f} {s.get('tick_p99_ms', math.nan):7.2f} "
+              f"{s.get('plans', 0):>5} {s.get('fallbacks', 0):>6} {s.get('shielded_moves', 0):>6}"
+              f"{'  ' + r['error'] if 'error' in r else ''}", flush=True)
+    return results
+
+
+def _rates(results: list[dict]) -> dict[str, float]:
+    stats = [r["stats"] for r in results if r["stats"]]
+    plans = sum(s["plans"] for s in stats)
+    moves = sum(s.get("policy_moves", 0) for s in stats)
+    return {
+        "mission_success": round(sum(r["success"] for r in results) / len(results), 4),
+        "fallback_rate": round(sum(s["fallbacks"] for s in stats) / plans, 4) if plans else 0.0,
+        "shield_rate": round(sum(s.get("shielded_moves", 0) for s in stats) / moves, 4) if moves else 0.0,
+    }
+
+
+def run(quick: bool) -> dict[str, float]:
+    """The shielded PDQN (the agent's default) on every seed, and the unshielded one on the
+    first ``BASELINE_SEEDS`` (one with ``--quick``) as the baseline of the same run."""
+    seeds = range(1, 4) if quick else range(1, 101)
+    baseline_seeds = range(1, 2) if quick else range(1, BASELINE_SEEDS + 1)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
         key_path = out / "bench.key"
         SigningKey.generate().save(key_path)
         key = SigningKey.load(key_path)
-        print(f"{'seed':>4} {'tasks':>5} {'people':>6} {'done':>5} {'coll.':>5} {'sim s':>6} {'p50 ms':>7} {'p99 ms':>7} "
-              f"{'plans':>5} {'fallb.':>6}")
-        for seed in seeds:
-            r = run_one(seed, key, key_path, out)
-            s = r["stats"]
-            results.append(r)
-            print(f"{seed:>4} {r['tasks']:>5} {r['people']:>6} {str(r['success']):>5} {r.get('collisions', -1):>5} "
-                  f"{r.get('sim_time_s', 0):6.1f} {s.get('tick_p50_ms', math.nan):7.2f} {s.get('tick_p99_ms', math.nan):7.2f} "
-                  f"{s.get('plans', 0):>5} {s.get('fallbacks', 0):>6}{'  ' + r['error'] if 'error' in r else ''}", flush=True)
+        results = _series("pdqn", seeds, key, key_path, out)
+        baseline = _series("pdqn-unshielded", baseline_seeds, key, key_path, out)
     stats = [r["stats"] for r in results if r["stats"]]
-    plans = sum(s["plans"] for s in stats)
+    rates = _rates(results)
+    same_seeds = _rates([r for r in results if r["seed"] in baseline_seeds])
+    unshielded = _rates(baseline)
     figures = {
         "missions": len(results),
-        "mission_success": round(sum(r["success"] for r in results) / len(results), 4),
-        "fallback_rate": round(sum(s["fallbacks"] for s in stats) / plans, 4) if plans else 0.0,
+        "mission_success": rates["mission_success"],
+        "fallback_rate": rates["fallback_rate"],
+        "shield_rate": rates["shield_rate"],
         "tick_p50_ms": round(statistics.median(s["tick_p50_ms"] for s in stats), 3) if stats else math.nan,
         "tick_p99_ms": round(statistics.median(s["tick_p99_ms"] for s in stats), 3) if stats else math.nan,
         "tick_p99_worst_ms": round(max(s["tick_p99_ms"] for s in stats), 3) if stats else math.nan,
         "collisions_total": sum(r.get("collisions", 0) for r in results),
+        "baseline_missions": len(baseline),
+        "fallback_rate_same_seeds": same_seeds["fallback_rate"],
+        "mission_success_same_seeds": same_seeds["mission_success"],
+        "fallback_rate_unshielded": unshielded["fallback_rate"],
+        "mission_success_unshielded": unshielded["mission_success"],
     }
     for stage in ("perception", "planning", "control", "logging"):
         figures[f"{stage}_mean_ms"] = round(statistics.mean(s[f"{stage}_mean_ms"] for s in stats), 4) if stats else math.nan

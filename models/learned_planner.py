@@ -30,6 +30,7 @@ class PlanSession:
     policy: OnnxQPolicy
     observer: EgocentricObserver
     previous_move: int = field(default=-1)
+    overridden: bool = field(default=False)
 
     def __post_init__(self) -> None:
         self.deltas = move_deltas(self.observer.spec)
@@ -38,13 +39,38 @@ class PlanSession:
             self.previous_move = self.stay
 
     def decide(self, robot_rc: tuple[int, int], moving_now: np.ndarray | None = None,
-               moving_prev: np.ndarray | None = None) -> tuple[int, tuple[int, int]]:
-        """(move index, the cell it leads to) for the robot at ``robot_rc``."""
+               moving_prev: np.ndarray | None = None, allowed: np.ndarray | None = None) -> tuple[int, tuple[int, int]]:
+        """(move index, the cell it leads to) for the robot at ``robot_rc``.
+
+        With ``allowed`` (bool per move), the move is the best-valued allowed one: a
+        shield over the greedy policy. ``overridden`` says whether it changed the
+        policy's own first choice.
+        """
         obs = self.observer.observe(robot_rc, moving_now, moving_prev, self.previous_move)
-        move = self.policy.act(obs)
+        q = self.policy.q_values(obs)
+        move = int(np.argmax(q))
+        self.overridden = False
+        if allowed is not None and not allowed[move]:
+            if not allowed.any():
+                raise PlanningError(f"no allowed move from {robot_rc}")
+            move = int(np.argmax(np.where(allowed, q, -np.inf)))
+            self.overridden = True
         self.previous_move = move
         d = self.deltas[move]
         return move, (int(robot_rc[0] + d[0]), int(robot_rc[1] + d[1]))
+
+    def free_moves(self, robot_rc: tuple[int, int], occupied: np.ndarray, allow_stay: bool = True) -> np.ndarray:
+        """bool per move: stays on the grid, enters no ``occupied`` cell, cuts no corner."""
+        h, w = occupied.shape
+        r0, c0 = robot_rc
+        out = np.zeros(len(self.deltas), dtype=bool)
+        for k, (dr, dc) in enumerate(self.deltas):
+            r, c = r0 + int(dr), c0 + int(dc)
+            if not dr and not dc:
+                out[k] = allow_stay
+            elif 0 <= r < h and 0 <= c < w and not occupied[r, c]:
+                out[k] = not (dr and dc and (occupied[r, c0] or occupied[r0, c]))
+        return out
 
 
 class LearnedPlanner:

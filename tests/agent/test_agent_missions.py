@@ -165,3 +165,21 @@ def test_a_model_that_fails_its_card_check_blocks_arming(tmp_path, fleet_factory
         fleet.ground.arm(1)
     assert info.value.result == mavlink.MAV_RESULT_DENIED
     assert any("arm refused: model check failed" in t and "pdqn_general.onnx" in t for t in fleet.texts(1))
+
+
+def test_a_person_walking_into_a_robot_holding_a_point_is_evaded(tmp_path, fleet_factory):
+    # People do not stop for robots. This one walks west along the south wall, then north
+    # straight through the hold point (about 40 s in, while the robot holds there), then away.
+    person = {"id": "pacer", "radius_m": 0.06, "height_m": 0.3, "speed_mps": 0.03,
+              "path": {"kind": "loop", "waypoints_m": [[2.7, 0.08], [1.6, 0.08], [1.6, 0.50], [2.7, 0.50]]}}
+    fleet = fleet_factory(scenario_file(tmp_path, robot_count=1, people=[person]), [1])
+    fleet.ground.upload_mission(1, [MissionItem.waypoint(1.6, 0.3, 30.0)])
+    fleet.ground.arm(1)
+    fleet.ground.start_mission(1)
+    assert fleet.wait_done(1, 1, timeout_s=150), fleet.texts(1)
+    report = fleet.report()
+    assert report["collisions_person"] == 0 and report["collisions_static"] == 0, report
+    fleet.close()
+    with open(tmp_path / "agent-1.mcap", "rb") as stream:
+        logs = [json.loads(m.data)["message"] for _, _, m in make_reader(stream).iter_messages(topics=["/robot/log"])]
+    assert any(line.startswith("something coming at us") for line in logs), logs[-30:]
