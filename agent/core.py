@@ -76,6 +76,7 @@ PARK_MIN_M, PARK_MAX_M = STANDOFF_M + 0.10, STANDOFF_M + 0.30  # where a robot d
 GO_ON_SPARE_FRAC = 0.10
 DOCK_GIVE_UP_S = 12.0  # a fine approach that has not reached the pad by then backs out and tries again
 EVADE_MODES = (AgentMode.READY, AgentMode.NAVIGATING, AgentMode.SERVICING, AgentMode.RETURNING, AgentMode.RESUMING)
+CAMERA_DISTRUST_REPLANS = 8  # avoidance replans on one leg before its camera-only detections are left out
 HOLD_OFF_S = 15.0  # a pad given up to another robot is left to it this long (or until it is on it)
 
 
@@ -106,6 +107,9 @@ class AgentCore:
         self.nav = Navigator(scenario.grid, learned_planner)
         self.nav.on_event = self._nav_event
         self.evasion = Evasion(scenario.grid)
+        self._leg_goal: tuple[float, float] | None = None
+        self._camera_distrusted = False
+        self._leg_replans_base = 0
         self.memory = ObstacleMemory(scenario.grid, scenario.obstacles, (scenario.arena.width_m, scenario.arena.height_m),
                                      clutter_xy=tuple((c.x_m, c.y_m) for c in scenario.clutter),
                                      drop_zones=scenario.drop_zones)
@@ -406,10 +410,27 @@ class AgentCore:
         self._set_mode(AgentMode.RETURNING, f"{why}: to charger {self.scenario.chargers[index].id}")
 
     def _blocked(self):
-        return self.memory.blocked(self.now_s, clear_around=self.pose[:2])
+        return self.memory.blocked(self.now_s, clear_around=self.pose[:2], camera=not self._camera_distrusted)
+
+    def _watch_leg(self, goal) -> None:
+        """Camera-only detections that keep a leg from finishing are left out for the rest of it.
+
+        The ViT flags static things at a wrong range now and then (a post seen through a
+        gap, a wall beyond a corner); near such a place the leg livelocks: a phantom on the
+        route, a detour, the phantom fades, back again. After ``CAMERA_DISTRUST_REPLANS``
+        avoidance replans on one leg, IR, neighbours, the emergency stop and the evasion
+        guard it alone."""
+        if goal != self._leg_goal:
+            self._leg_goal, self._camera_distrusted = goal, False
+            self._leg_replans_base = self.nav.stats.replans_avoid
+        elif not self._camera_distrusted and self.nav.stats.replans_avoid - self._leg_replans_base >= CAMERA_DISTRUST_REPLANS:
+            self._camera_distrusted = True
+            self._event(f"camera detections keep blocking the leg to ({goal[0]:.2f}, {goal[1]:.2f}): "
+                        f"going on IR alone for it", 3)
 
     def _drive_leg(self, goal, tolerance: float = 0.025) -> tuple[float, float, bool]:
         x, y, yaw = self.pose
+        self._watch_leg(goal)
         blocked = self._blocked()
         if self.nav.leg is None or self.nav.leg.goal != goal:
             self.nav.start_leg((x, y), goal, blocked, self.now_s, tolerance)

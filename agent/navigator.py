@@ -32,7 +32,9 @@ corner taken tight) plans from the nearest free cell, and drives to that cell's 
 first: driving straight to the next corner from inside the margin scraped shelves.
 
 A detection on or next to the goal cell is not planned around (the goal is where the robot
-must be): within ``GOAL_WAIT_M`` of it the robot waits until the detection fades.
+must be): within ``GOAL_WAIT_M`` of it the robot waits until the detection fades, at most
+``GOAL_WAIT_MAX_S`` per leg (a camera phantom lasts as long as the robot looks at it; the
+emergency stop and the evasion still guard the last few centimetres).
 
 The cell path becomes waypoints (cell centres with collinear runs merged, then the exact
 goal point). The controller (``models.kinematics.steer_to``) turns then drives to each
@@ -58,6 +60,7 @@ STALL_S = 4.0
 REPLAN_PERIOD_S = 0.5  # at most this often around the same detections
 LOOP_VISITS = 3
 GOAL_WAIT_M = 0.25  # a detection on the goal cell with the robot this near: wait for it to go
+GOAL_WAIT_MAX_S = 8.0  # ... at most this long per leg (camera phantoms persist as long as the robot looks)
 ESCAPE_CELLS = 3  # a robot pushed into an obstacle's inflated margin plans from the nearest free cell this near
 
 
@@ -82,6 +85,9 @@ class Leg:
     planner: str = ""
     best_distance_m: float = math.inf
     progress_time_s: float = 0.0
+    goal_wait_since_s: float | None = None
+    goal_wait_s: float = 0.0
+    goal_wait_over: bool = False
 
 
 class Navigator:
@@ -251,10 +257,21 @@ class Navigator:
             return 0.0, 0.0, True
         goal_cell = self.grid.cell_of(*leg.goal)
         r, c = goal_cell
+        if leg.goal_wait_over:  # what covers the goal was waited for long enough: it no longer blocks this leg
+            blocked = blocked.copy()
+            blocked[max(r - 2, 0):r + 3, max(c - 2, 0):c + 3] = False
         near_goal = blocked[max(r - 1, 0):r + 2, max(c - 1, 0):c + 2]  # a detection is the near side of a body
-        if distance < GOAL_WAIT_M and near_goal.any() and self.grid.cell_of(x_m, y_m) != goal_cell:
-            leg.progress_time_s = now_s  # someone stands on the goal: wait short of it, it is not a stall
+        if (distance < GOAL_WAIT_M and near_goal.any() and self.grid.cell_of(x_m, y_m) != goal_cell
+                and leg.goal_wait_s < GOAL_WAIT_MAX_S):
+            if leg.goal_wait_since_s is None:
+                leg.goal_wait_since_s = now_s
+                self.on_event(f"something on the goal: waiting up to {GOAL_WAIT_MAX_S:g} s for it to go")
+            leg.goal_wait_s = now_s - leg.goal_wait_since_s
+            leg.progress_time_s = now_s  # waiting is not a stall
             return 0.0, 0.0, False
+        if leg.goal_wait_since_s is not None and leg.goal_wait_s >= GOAL_WAIT_MAX_S and not leg.goal_wait_over:
+            leg.goal_wait_over = True  # it stays (a phantom, or someone standing): go on; the stop and evasion guard
+            self.on_event("the goal stays covered: going on to it")
         if distance < leg.best_distance_m - 0.01:
             leg.best_distance_m = distance
             leg.progress_time_s = now_s

@@ -8,7 +8,8 @@ obstacles is a *detection* (a person, a robot, clutter on the floor), and the ce
 The camera detector (the shipped ViT, at the camera rate) adds an obstacle in each flagged
 sector at the predicted distance, so a person is seen up to 0.5 m ahead, long before the
 IR (7 cm) does. What the static map explains (a known obstacle or wall in that sector's
-wedge), known clutter and drop-zone floor markings are dropped: the detector flags those
+wedge, five rays across the sector from 5 cm short of the predicted range bin to 15 cm past
+it), known clutter and drop-zone floor markings are dropped: the detector flags those
 too, and without this filter missions stalled on phantom obstacles. Neighbours relayed by the ground are marked the same way, every tick.
 
 The emergency stop: any of the four front sensors (ps0, ps1, ps6, ps7) closer than
@@ -27,6 +28,7 @@ from models.constants import EPUCK
 from models.grid import OccupancyGrid
 
 STATIC_MATCH_M = 0.012  # a hit this close to a known obstacle or wall is the static map
+STATIC_WEDGE_M = 0.03  # a camera sector whose wedge passes this close to the static map is explained by it
 FRONT_SENSORS = (0, 1, 6, 7)
 REAR_SENSORS = (3, 4)
 
@@ -47,7 +49,8 @@ class ObstacleMemory:
     fade_s: float = 3.0
     inflate_m: float = EPUCK.body_radius_m + 0.035
     stop_m: float = 0.012
-    seen_s: np.ndarray = field(init=False)  # last time each cell was seen blocked (-inf never)
+    seen_s: np.ndarray = field(init=False)  # last time each cell was seen blocked by IR or a neighbour (-inf never)
+    camera_seen_s: np.ndarray = field(init=False)  # ... by the camera
     detections: list[Detection] = field(default_factory=list)
     emergency: bool = False
     rear_blocked: bool = False  # a rear sensor reads closer than the stop distance: no reversing
@@ -56,6 +59,7 @@ class ObstacleMemory:
 
     def __post_init__(self) -> None:
         self.seen_s = np.full(self.grid.shape, -np.inf)
+        self.camera_seen_s = np.full(self.grid.shape, -np.inf)
         rows, cols = self.grid.shape
         self._cx = (np.arange(cols) + 0.5) * self.grid.cell_m
         self._cy = (np.arange(rows) + 0.5) * self.grid.cell_m
@@ -66,7 +70,7 @@ class ObstacleMemory:
             return True
         return any(float(o.distance_to(x, y)) < STATIC_MATCH_M for o in self.obstacles)
 
-    def _mark(self, x: float, y: float, now_s: float, radius_m: float) -> None:
+    def _mark(self, x: float, y: float, now_s: float, radius_m: float, camera: bool = False) -> None:
         cell = self.grid.cell_m
         span = int(math.ceil(radius_m / cell)) + 1
         r0, c0 = self.grid.cell_of(x, y)
@@ -76,7 +80,7 @@ class ObstacleMemory:
         dx = self._cx[cs][None, :] - x
         dy = self._cy[rs][:, None] - y
         near = dx * dx + dy * dy <= radius_m * radius_m
-        block = self.seen_s[rs, cs]
+        block = (self.camera_seen_s if camera else self.seen_s)[rs, cs]
         block[near] = now_s
 
     def sense_ir(self, x_m: float, y_m: float, yaw_rad: float, ir_m, now_s: float) -> list[Detection]:
@@ -113,7 +117,7 @@ class ObstacleMemory:
             if not flagged:
                 continue
             angle = yaw_rad + offset
-            if self._static_along(x_m, y_m, angle, low, min(high, 0.5) + 0.1, half_fov / 3):
+            if self._static_along(x_m, y_m, angle, max(low - 0.05, 0.0), min(high, 0.5) + 0.15, half_fov / 3):
                 continue  # the static map explains what the camera saw in that sector
             reach = EPUCK.body_radius_m + distance
             hx, hy = x_m + reach * math.cos(angle), y_m + reach * math.sin(angle)
@@ -121,7 +125,7 @@ class ObstacleMemory:
                 continue  # clutter or a drop zone's floor marking: seen, but not in the way
             if any(math.dist((hx, hy), n) < 0.15 for n in neighbours):
                 continue  # a robot the ground tells us about: handled as a neighbour, with its own margin
-            self._mark(hx, hy, now_s, self.inflate_m)
+            self._mark(hx, hy, now_s, self.inflate_m, camera=True)
             found.append(Detection(hx, hy, now_s, "camera"))
         self.detections = (self.detections + found)[-200:]
         return found
@@ -134,20 +138,24 @@ class ObstacleMemory:
     def _static_along(self, x_m: float, y_m: float, angle: float, near_m: float, far_m: float, half_width_rad: float) -> bool:
         """Whether a known obstacle or wall lies in the sector's wedge between ``near_m`` and ``far_m``."""
         w, h = self.arena_wh
-        for spread in (-half_width_rad, 0.0, half_width_rad):
-            for d in np.arange(near_m, far_m + 1e-9, 0.02):
-                reach = EPUCK.body_radius_m + d
-                px, py = x_m + reach * math.cos(angle + spread), y_m + reach * math.sin(angle + spread)
-                if min(px, py, w - px, h - py) < 0.02 or any(float(o.distance_to(px, py)) < 0.02 for o in self.obstacles):
-                    return True
-        return False
+        spreads = np.linspace(-half_width_rad, half_width_rad, 5)
+        reach = EPUCK.body_radius_m + np.arange(near_m, far_m + 1e-9, 0.02)
+        px = (x_m + reach[None, :] * np.cos(angle + spreads)[:, None]).ravel()
+        py = (y_m + reach[None, :] * np.sin(angle + spreads)[:, None]).ravel()
+        if np.any(np.minimum(np.minimum(px, py), np.minimum(w - px, h - py)) < STATIC_WEDGE_M):
+            return True
+        return any(bool(np.any(o.distance_to(px, py) < STATIC_WEDGE_M)) for o in self.obstacles)
 
     def sense_neighbour(self, x_m: float, y_m: float, now_s: float) -> None:
         self._mark(x_m, y_m, now_s, EPUCK.body_radius_m * 2 + 0.01)  # a lane 2 cells (0.1 m) aside stays open
 
-    def blocked(self, now_s: float, clear_around: tuple[float, float] | None = None) -> np.ndarray:
-        """Cells blocked by recent detections (bool [rows, cols]); the robot's own cell is never blocked."""
+    def blocked(self, now_s: float, clear_around: tuple[float, float] | None = None, camera: bool = True) -> np.ndarray:
+        """Cells blocked by recent detections (bool [rows, cols]); the robot's own cell is never blocked.
+
+        ``camera=False`` leaves out what only the camera saw."""
         mask = (now_s - self.seen_s) <= self.fade_s
+        if camera:
+            mask |= (now_s - self.camera_seen_s) <= self.fade_s
         if clear_around is not None:
             r, c = self.grid.cell_of(*clear_around)
             mask[r, c] = False
