@@ -5,18 +5,20 @@ for a person to pass, holds a service point or sits in an emergency stop gets wa
 unless it moves. So, while the robot does not drive (it may turn on the spot), the gap to
 the nearest IR hit that the static map does not explain is watched: a gap that shrinks by
 more than ``CLOSING_M`` (the mean of the last ``WINDOW_S`` against the mean of the window
-``LAG_S`` before it), or a hit within ``WARN_M`` where a moment ago there was none, means
+``LAG_S`` before it, where seeing nothing counts as the IR's full 7 cm), means
 something is coming at it (the robot itself did not move toward it). Known neighbour
 robots are left to the robot-robot rules.
 
 The robot then goes to an escape point ``ESCAPE_M`` away: of 16 directions, those whose
 straight way is free on the static map and of fresh detections, the one scoring best on
 distance from the threat plus its offset to the side of the threat's line of approach
-(stepping aside lets a walker pass; running ahead of it only postpones the contact). A
-point behind is reached in reverse with no turn (the e-puck turns on the spot at about
+(stepping aside lets a walker pass; running ahead of it only postpones the contact), less
+``TURN_COST_M_PER_RAD`` for each radian it must turn first. A point behind is reached in
+reverse with no turn (the e-puck turns on the spot at about
 5 rad/s, so a side point costs some 0.3 s of turning); at most ``EVADE_S``, or until an IR
-on the side it drives toward reads closer than the stop distance. Then it stands and
-watches again; the state machine carries on (a hold point it was pushed off is driven back
+on the side it drives toward reads closer than the stop distance. Then it stands
+``SETTLE_S`` (still watching, and escaping again if need be) to let the walker go by; the
+state machine carries on (a hold point it was pushed off is driven back
 to, a leg is replanned from where it stands).
 
 People in ``python -m ground bench agent`` walk at 3-8 cm/s; the IR sees 7 cm, which
@@ -32,13 +34,14 @@ from models.constants import EPUCK
 from models.kinematics import steer_to
 
 WINDOW_S = 0.2
-LAG_S = 0.4
+LAG_S = 0.3
 CLOSING_M = 0.006  # 4 noise sigmas of a one-window mean (the twin's IR noise is 1.5 mm)
 WARN_M = 0.05
 STILL_MPS = 0.01
 EVADE_S = 2.5
 ESCAPE_M = 0.14
 REVERSE_WHEEL_RADPS = 5.0
+TURN_COST_M_PER_RAD = 0.04  # turning first is time the walker keeps coming: worth about 4 cm of escape per radian
 STOP_M = 0.012
 SETTLE_S = 3.0  # after an escape, stand this long (still watching) so the walker passes before we go on
 
@@ -60,12 +63,11 @@ class Evasion:
     def _closing(self, now_s: float) -> float | None:
         """The world bearing of what is coming at us, or None."""
         recent = [(d, b) for t, d, b in self._history if t >= now_s - WINDOW_S]
-        old = [d for t, d, _ in self._history if now_s - LAG_S - WINDOW_S <= t < now_s - LAG_S]
-        if len(recent) < 2 or len(old) < 2 or not all(math.isfinite(d) and d < WARN_M for d, _ in recent):
+        old = [min(d, EPUCK.ir_range_m) for t, d, _ in self._history if now_s - LAG_S - WINDOW_S <= t < now_s - LAG_S]
+        if len(recent) < 2 or len(old) < 2 or not all(d < WARN_M for d, _ in recent):
             return None
         mean_now = sum(d for d, _ in recent) / len(recent)
-        if all(not math.isfinite(d) for d in old) or (
-                all(math.isfinite(d) for d in old) and sum(old) / len(old) - mean_now > CLOSING_M):
+        if sum(old) / len(old) - mean_now > CLOSING_M:  # nothing seen counts as the IR's full range
             return recent[-1][1]
         return None
 
@@ -79,7 +81,7 @@ class Evasion:
                 return False
         return True
 
-    def _escape_point(self, x: float, y: float, bearing: float, blocked) -> tuple[float, float] | None:
+    def _escape_point(self, x: float, y: float, yaw: float, bearing: float, blocked) -> tuple[float, float] | None:
         threat = (x + 0.08 * math.cos(bearing), y + 0.08 * math.sin(bearing))
         best, best_score = None, -math.inf
         for k in range(16):
@@ -88,7 +90,9 @@ class Evasion:
             if not self._way_free(x, y, tx, ty, blocked):
                 continue
             side = abs(math.sin(a - bearing)) * ESCAPE_M
-            score = math.dist((tx, ty), threat) + 0.5 * side
+            relative = math.atan2(math.sin(a - yaw), math.cos(a - yaw))
+            turn = 0.0 if math.cos(relative) < -0.7 else abs(relative)  # reversing needs no turn
+            score = math.dist((tx, ty), threat) + 0.5 * side - TURN_COST_M_PER_RAD * turn
             if score > best_score:
                 best, best_score = (tx, ty), score
         return best
@@ -144,7 +148,7 @@ class Evasion:
         if bearing is None:
             return (0.0, 0.0) if now_s < self._settle_until_s else None
         self.last_bearing_deg = math.degrees(math.atan2(math.sin(bearing - yaw), math.cos(bearing - yaw)))
-        self._target = self._escape_point(x, y, bearing, blocked)
+        self._target = self._escape_point(x, y, yaw, bearing, blocked)
         wheels = self._drive(x, y, yaw, ir) if self._target is not None else None
         if wheels is None:
             self._target = None

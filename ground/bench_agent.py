@@ -5,13 +5,15 @@ clutter, visit points and zero to two people walking), a twin and an agent proce
 a mission built from all of the scenario's tasks in nearest-first order (collect: go,
 grab, go to the drop zone, release; visit: go and hold the service time). Success is
 judged by the twin: every task done, no collision, no depletion. The agent writes its
-own timing (sense to actuate, per stage) and planner figures on exit. The unshielded PDQN
+own timing (sense to actuate, per stage) and planner figures on exit. A failed mission's
+logs and MCAPs are kept in ``runs/bench-agent-failures/``. The unshielded PDQN
 (`--planner pdqn-unshielded`) runs the first missions again as the baseline of the same run.
 """
 
 from __future__ import annotations
 
 import math
+import shutil
 import statistics
 import tempfile
 import time
@@ -25,6 +27,7 @@ from models.signing import SigningKey
 
 MISSION_SIM_LIMIT_S = 600.0  # simulated seconds a mission may take before it counts as failed
 MISSION_WALL_LIMIT_S = 300.0  # and a wall-clock guard
+FAILURES_DIR = Path("runs") / "bench-agent-failures"
 
 
 def mission_for(scenario) -> list[MissionItem]:
@@ -83,6 +86,11 @@ def run_one(seed: int, key: SigningKey, key_path: Path, out: Path, planner: str 
     result["success"] = bool(report and result["done"] and report["tasks_completed"] == report["tasks_total"]
                              and result["collisions"] == 0 and result["depletions"] == 0)
     result["stats"] = stats
+    if not result["success"]:  # keep what went wrong for a look (python -m ground replay info/plot/video)
+        kept = FAILURES_DIR / procs.out_dir.name
+        shutil.rmtree(kept, ignore_errors=True)
+        shutil.copytree(procs.out_dir, kept, ignore=shutil.ignore_patterns("*.key", "*.timestamp"))
+        result["kept"] = str(kept)
     return result
 
 
