@@ -155,3 +155,15 @@ def test_distance_field_is_geodesic_around_obstacles():
     assert all(grid.is_free(cell) for cell in path)
     steps = sum(math.dist(a, b) for a, b in zip(path, path[1:])) * grid.cell_m
     assert steps == pytest.approx(north, rel=1e-6)
+
+
+def test_a_person_who_walks_through_a_shelf_or_starts_inside_one_is_rejected(tmp_path):
+    doc = _doc()
+    doc["people"][0]["path"]["waypoints_m"] = [[1.0, 0.3], [1.0, 1.0]]  # straight through shelf-a
+    error = _error(tmp_path, doc)
+    assert error.field == "people[0].path.waypoints_m" and "walks through obstacle 'shelf-a'" in error.reason
+    doc = _doc()
+    doc["people"][1]["path"]["region_m"] = [0.8, 0.5, 1.2, 0.8]  # centred on shelf-a: it would start inside
+    error = _error(tmp_path, doc)
+    assert error.field == "people[1].path" and "inside obstacle 'shelf-a'" in error.reason and "start_m" in error.reason
+

@@ -9,6 +9,8 @@ import pytest
 
 from models.constants import EPUCK
 from models.errors import ConfigError
+from models.scenario import load_scenario
+from twin.people import PersonMotion
 from twin.world import CHARGE_CHARGING, World, WorldConfig
 
 QUIET = dict(camera_hz=0.0, ir_noise=False)
@@ -219,7 +221,6 @@ def test_a_depleted_robot_stops(scenario_factory):
 
 
 def test_same_seed_same_ground_truth():
-    from models.scenario import load_scenario
     from twin.run_scripted import run_scripted
 
     scenario = load_scenario("warehouse").with_robots(3)
@@ -232,3 +233,17 @@ def test_same_seed_same_ground_truth():
     assert first == second
     assert first["path_length_m"] > 1.0
     assert other["seed"] == 6
+
+
+def test_generated_people_all_walk():
+    """The generator redraws a person who would start inside an obstacle (they stood there for good)."""
+    for seed in range(1, 21):
+        scenario = load_scenario(f"random:{seed}:1")
+        for person in scenario.people:
+            motion = PersonMotion(person, scenario, 0)
+            x0, y0 = motion.x_m, motion.y_m
+            far = 0.0
+            for _ in range(400):
+                motion.advance(0.05)
+                far = max(far, math.dist((x0, y0), (motion.x_m, motion.y_m)))
+            assert far > 0.1, (seed, person.id)
