@@ -3,8 +3,9 @@
 Every tick the eight IR ranges are turned into hit points in the world (from the robot's
 pose and the sensors' angles); a hit farther than ``STATIC_MATCH_M`` from the static map's
 obstacles is a *detection* (a person, a robot, clutter on the floor), and the cells within
-``inflate_m`` of it are marked blocked with the time they were seen. Marks fade after
-``fade_s`` without being seen again, so a person who walked away stops blocking the plan.
+``inflate_m`` of it (the body radius plus 6 cm: a detection is the near side of a person who
+keeps walking; 3.5 cm let them walk into the robot's side) are marked blocked with the time
+they were seen. Marks fade after ``fade_s`` without being seen again, so a person who walked away stops blocking the plan.
 The camera detector (the shipped ViT, at the camera rate) adds an obstacle in each flagged
 sector at the predicted distance, so a person is seen up to 0.5 m ahead, long before the
 IR (7 cm) does. What the static map explains (a known obstacle or wall in that sector's
@@ -47,7 +48,7 @@ class ObstacleMemory:
     obstacles: tuple  # the scenario's static obstacles
     arena_wh: tuple[float, float]
     fade_s: float = 3.0
-    inflate_m: float = EPUCK.body_radius_m + 0.035
+    inflate_m: float = EPUCK.body_radius_m + 0.06
     stop_m: float = 0.012
     seen_s: np.ndarray = field(init=False)  # last time each cell was seen blocked by IR or a neighbour (-inf never)
     camera_seen_s: np.ndarray = field(init=False)  # ... by the camera
