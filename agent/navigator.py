@@ -246,8 +246,13 @@ class Navigator:
         ahead = leg.cells[index + 1:index + 10]
         return any(blocked[c] for c in ahead if c != self.grid.cell_of(*leg.goal))
 
-    def follow(self, x_m: float, y_m: float, yaw_rad: float, now_s: float, blocked: np.ndarray) -> tuple[float, float, bool]:
-        """(left, right wheel speeds [rad/s], arrived) for this tick."""
+    def follow(self, x_m: float, y_m: float, yaw_rad: float, now_s: float, blocked: np.ndarray,
+               people: np.ndarray | None = None) -> tuple[float, float, bool]:
+        """(left, right wheel speeds [rad/s], arrived) for this tick.
+
+        ``people``: the detections without the relayed robots, for the wait at the goal (a
+        robot on a shared goal is the pad queue's or the give-way's business); default
+        ``blocked``."""
         leg = self.leg
         if leg is None:
             return 0.0, 0.0, True
@@ -260,7 +265,7 @@ class Navigator:
         if leg.goal_wait_over:  # what covers the goal was waited for long enough: it no longer blocks this leg
             blocked = blocked.copy()
             blocked[max(r - 2, 0):r + 3, max(c - 2, 0):c + 3] = False
-        near_goal = blocked[max(r - 1, 0):r + 2, max(c - 1, 0):c + 2]  # a detection is the near side of a body
+        near_goal = (blocked if people is None else people)[max(r - 1, 0):r + 2, max(c - 1, 0):c + 2]  # near side of a body
         if (distance < GOAL_WAIT_M and near_goal.any() and self.grid.cell_of(x_m, y_m) != goal_cell
                 and leg.goal_wait_s < GOAL_WAIT_MAX_S):
             if leg.goal_wait_since_s is None:

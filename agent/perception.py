@@ -52,6 +52,7 @@ class ObstacleMemory:
     stop_m: float = 0.012
     seen_s: np.ndarray = field(init=False)  # last time each cell was seen blocked by IR or a neighbour (-inf never)
     camera_seen_s: np.ndarray = field(init=False)  # ... by the camera
+    neighbour_seen_s: np.ndarray = field(init=False)  # ... by a neighbour robot the ground relays
     detections: list[Detection] = field(default_factory=list)
     emergency: bool = False
     rear_blocked: bool = False  # a rear sensor reads closer than the stop distance: no reversing
@@ -61,6 +62,7 @@ class ObstacleMemory:
     def __post_init__(self) -> None:
         self.seen_s = np.full(self.grid.shape, -np.inf)
         self.camera_seen_s = np.full(self.grid.shape, -np.inf)
+        self.neighbour_seen_s = np.full(self.grid.shape, -np.inf)
         rows, cols = self.grid.shape
         self._cx = (np.arange(cols) + 0.5) * self.grid.cell_m
         self._cy = (np.arange(rows) + 0.5) * self.grid.cell_m
@@ -71,7 +73,8 @@ class ObstacleMemory:
             return True
         return any(float(o.distance_to(x, y)) < STATIC_MATCH_M for o in self.obstacles)
 
-    def _mark(self, x: float, y: float, now_s: float, radius_m: float, camera: bool = False) -> None:
+    def _mark(self, x: float, y: float, now_s: float, radius_m: float, camera: bool = False,
+              neighbour: bool = False) -> None:
         cell = self.grid.cell_m
         span = int(math.ceil(radius_m / cell)) + 1
         r0, c0 = self.grid.cell_of(x, y)
@@ -81,7 +84,7 @@ class ObstacleMemory:
         dx = self._cx[cs][None, :] - x
         dy = self._cy[rs][:, None] - y
         near = dx * dx + dy * dy <= radius_m * radius_m
-        block = (self.camera_seen_s if camera else self.seen_s)[rs, cs]
+        block = (self.camera_seen_s if camera else self.neighbour_seen_s if neighbour else self.seen_s)[rs, cs]
         block[near] = now_s
 
     def sense_ir(self, x_m: float, y_m: float, yaw_rad: float, ir_m, now_s: float) -> list[Detection]:
@@ -148,15 +151,18 @@ class ObstacleMemory:
         return any(bool(np.any(o.distance_to(px, py) < STATIC_WEDGE_M)) for o in self.obstacles)
 
     def sense_neighbour(self, x_m: float, y_m: float, now_s: float) -> None:
-        self._mark(x_m, y_m, now_s, EPUCK.body_radius_m * 2 + 0.01)  # a lane 2 cells (0.1 m) aside stays open
+        self._mark(x_m, y_m, now_s, EPUCK.body_radius_m * 2 + 0.01, neighbour=True)  # a lane 2 cells aside stays open
 
-    def blocked(self, now_s: float, clear_around: tuple[float, float] | None = None, camera: bool = True) -> np.ndarray:
+    def blocked(self, now_s: float, clear_around: tuple[float, float] | None = None, camera: bool = True,
+                neighbours: bool = True) -> np.ndarray:
         """Cells blocked by recent detections (bool [rows, cols]); the robot's own cell is never blocked.
 
-        ``camera=False`` leaves out what only the camera saw."""
+        ``camera=False`` leaves out what only the camera saw, ``neighbours=False`` the relayed robots."""
         mask = (now_s - self.seen_s) <= self.fade_s
         if camera:
             mask |= (now_s - self.camera_seen_s) <= self.fade_s
+        if neighbours:
+            mask |= (now_s - self.neighbour_seen_s) <= self.fade_s
         if clear_around is not None:
             r, c = self.grid.cell_of(*clear_around)
             mask[r, c] = False
