@@ -357,7 +357,7 @@ class AgentCore:
         if evade is not None:
             if self.evasion.count != self.counters.evasions:
                 self.counters.evasions = self.evasion.count
-                tx, ty = self.evasion._target or (x, y)
+                tx, ty = self.evasion.target or (x, y)
                 self._event(f"something coming at us (bearing {self.evasion.last_bearing_deg:.0f} deg): "
                             f"out of its way to ({tx:.2f}, {ty:.2f})", 3)
             if self.nav.leg is not None:

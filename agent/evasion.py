@@ -57,8 +57,9 @@ class Evasion:
         self.last_bearing_deg = 0.0
 
     @property
-    def active(self) -> bool:
-        return self._target is not None
+    def target(self) -> tuple[float, float] | None:
+        """The escape point being driven to, or None."""
+        return self._target
 
     def _closing(self, now_s: float) -> float | None:
         """The world bearing of what is coming at us, or None."""

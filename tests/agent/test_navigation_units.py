@@ -47,9 +47,7 @@ def test_no_way_past_the_detections_is_a_wait_not_a_fallback():
     assert planner == "pdqn-static" and nav.stats.fallbacks == 0
     nav.start_leg((1.0, 0.3), (2.2, 0.3), blocked, 0.0)
     # following that plan toward the wall: the robot stops short of the detections
-    x = scenario.grid.center_of(cells[0])[0]
-    left, right, arrived = nav.follow(1.5, 0.3, 0.0, 1.0, blocked)
-    assert (left, right, arrived) == (0.0, 0.0, False), x
+    assert nav.follow(1.5, 0.3, 0.0, 1.0, blocked) == (0.0, 0.0, False)
 
 
 def test_a_robot_pushed_into_an_obstacles_margin_plans_from_the_nearest_free_cell():
@@ -85,7 +83,7 @@ def test_something_walking_at_a_still_robot_sends_it_aside_and_a_standing_one_do
     assert started is not None
     t, wheels = started
     assert t < 1.0 and coming.count == 1
-    tx, ty = coming._target
+    tx, ty = coming.target
     assert tx < 1.6 + 0.02  # not toward it
     assert abs(ty - 1.0) > 0.05 or tx < 1.5  # aside, or straight away from it
 
@@ -102,6 +100,6 @@ def test_evasion_never_picks_a_point_inside_an_obstacle():
     x, y = 1.0, 0.52
     started = _watch(evasion, lambda t: [(x + 0.0355 + 0.065 - 0.05 * t, y)] if t > 0.3 else [], 2.0, x=x, y=y)
     assert started is not None
-    tx, ty = evasion._target
+    tx, ty = evasion.target
     assert grid.is_free_xy(tx, ty)
     assert all(grid.is_free_xy(x + (tx - x) * k / 10, y + (ty - y) * k / 10) for k in range(11))
