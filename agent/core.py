@@ -439,7 +439,11 @@ class AgentCore:
             if self.nav.leg is not None:
                 self.nav.leg.progress_time_s = self.now_s  # waiting is not a stall
             return self._yield_command[0], self._yield_command[1], False
-        people = self.memory.blocked(self.now_s, clear_around=(x, y), camera=not self._camera_distrusted, neighbours=False)
+        if self.mode in (AgentMode.NAVIGATING, AgentMode.RESUMING):
+            people = self.memory.blocked(self.now_s, clear_around=(x, y), camera=not self._camera_distrusted,
+                                         neighbours=False)
+        else:  # to a charger: a robot on the pad is the queue's business, not a wait at the goal
+            people = np.zeros_like(blocked)
         left, right, arrived = self.nav.follow(x, y, yaw, self.now_s, blocked, people)
         if self.actor is not None and not arrived and self.nav.leg is not None:
             near = {nid: xy for nid, xy in self._neighbours.items() if math.dist(xy, (x, y)) < NEIGHBOUR_RADIUS_M}
