@@ -46,11 +46,14 @@ def test_five_item_mission_with_pick_up_and_drop_and_no_collision(tmp_path, flee
     fleet.ground.start_mission(1)
     assert fleet.wait_done(1, 5), fleet.texts(1)
     assert fleet.ground.status(1).items_reached == {0, 1, 2, 3, 4}
+    deadline = time.monotonic() + 5.0  # the STATUSTEXT may land just after the last MISSION_ITEM_REACHED
+    while not any("mission 1 complete" in t for t in fleet.texts(1)) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert any("mission 1 complete" in t for t in fleet.texts(1)), fleet.texts(1)
     report = fleet.report()
     assert report["clutter_delivered"] == 1 and "collect-box-1" in report["tasks_done"]
     assert "inspect-shelf-c" in report["tasks_done"]  # held 3.5 s at the inspection point
     assert report["collisions_static"] == report["collisions_robot"] == report["collisions_person"] == 0
-    assert any("mission 1 complete" in t for t in fleet.texts(1))
 
 
 def test_a_person_crossing_the_path_is_avoided_and_the_mission_resumes(tmp_path, fleet_factory):
