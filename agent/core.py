@@ -353,7 +353,7 @@ class AgentCore:
         hits = [(d.x_m, d.y_m) for d in self._ir_found
                 if all(math.dist((d.x_m, d.y_m), n) > EPUCK.body_radius_m + 0.03 for n in self._neighbours.values())]
         evade = self.evasion.step(self.now_s, x, y, yaw, hits, frame.ir_m, math.hypot(st.vx_mps, st.vy_mps),
-                                  self._blocked(), st.armed and self.mode in EVADE_MODES)
+                                  self._blocked, st.armed and self.mode in EVADE_MODES)
         if evade is not None:
             if self.evasion.count != self.counters.evasions:
                 self.counters.evasions = self.evasion.count

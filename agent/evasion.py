@@ -33,6 +33,8 @@ from collections import deque
 from models.constants import EPUCK
 from models.kinematics import steer_to
 
+from agent.perception import REAR_SENSORS
+
 WINDOW_S = 0.2
 LAG_S = 0.3
 CLOSING_M = 0.006  # 4 noise sigmas of a one-window mean (the twin's IR noise is 1.5 mm)
@@ -99,7 +101,7 @@ class Evasion:
         return best
 
     def _blocked_toward(self, ir, reverse: bool) -> bool:
-        sensors = (3, 4) if reverse else (0, 7)
+        sensors = REAR_SENSORS if reverse else (0, 7)  # reversing, or the two sensors straight ahead
         return any(math.isfinite(ir[i]) and ir[i] < STOP_M for i in sensors)
 
     def _drive(self, x: float, y: float, yaw: float, ir) -> tuple[float, float] | None:
@@ -119,8 +121,8 @@ class Evasion:
         """Wheel speeds while evading (or starting to), else None (the caller's command stands).
 
         ``hits``: this tick's IR hit points in the world that the static map does not
-        explain (and that are not a known neighbour robot); ``blocked``: the detections'
-        cells (bool ``[rows, cols]``).
+        explain (and that are not a known neighbour robot); ``blocked``: a function giving the
+        detections' cells (bool ``[rows, cols]``), called only when an escape is planned.
         """
         if not allowed:
             self._history.clear()
@@ -149,7 +151,7 @@ class Evasion:
         if bearing is None:
             return (0.0, 0.0) if now_s < self._settle_until_s else None
         self.last_bearing_deg = math.degrees(math.atan2(math.sin(bearing - yaw), math.cos(bearing - yaw)))
-        self._target = self._escape_point(x, y, yaw, bearing, blocked)
+        self._target = self._escape_point(x, y, yaw, bearing, blocked())
         wheels = self._drive(x, y, yaw, ir) if self._target is not None else None
         if wheels is None:
             self._target = None

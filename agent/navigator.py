@@ -85,8 +85,7 @@ class Leg:
     planner: str = ""
     best_distance_m: float = math.inf
     progress_time_s: float = 0.0
-    goal_wait_since_s: float | None = None
-    goal_wait_s: float = 0.0
+    goal_wait_since_s: float | None = None  # when the robot first waited for something on the goal
     goal_wait_over: bool = False
 
 
@@ -267,14 +266,14 @@ class Navigator:
             blocked[max(r - 2, 0):r + 3, max(c - 2, 0):c + 3] = False
         near_goal = (blocked if people is None else people)[max(r - 1, 0):r + 2, max(c - 1, 0):c + 2]  # near side of a body
         if (distance < GOAL_WAIT_M and near_goal.any() and self.grid.cell_of(x_m, y_m) != goal_cell
-                and leg.goal_wait_s < GOAL_WAIT_MAX_S):
+                and not leg.goal_wait_over):
             if leg.goal_wait_since_s is None:
                 leg.goal_wait_since_s = now_s
                 self.on_event(f"something on the goal: waiting up to {GOAL_WAIT_MAX_S:g} s for it to go")
-            leg.goal_wait_s = now_s - leg.goal_wait_since_s
-            leg.progress_time_s = now_s  # waiting is not a stall
-            return 0.0, 0.0, False
-        if leg.goal_wait_since_s is not None and leg.goal_wait_s >= GOAL_WAIT_MAX_S and not leg.goal_wait_over:
+            if now_s - leg.goal_wait_since_s < GOAL_WAIT_MAX_S:
+                leg.progress_time_s = now_s  # waiting is not a stall
+                return 0.0, 0.0, False
+        if leg.goal_wait_since_s is not None and now_s - leg.goal_wait_since_s >= GOAL_WAIT_MAX_S and not leg.goal_wait_over:
             leg.goal_wait_over = True  # it stays (a phantom, or someone standing): go on; the stop and evasion guard
             self.on_event("the goal stays covered: going on to it")
         if distance < leg.best_distance_m - 0.01:

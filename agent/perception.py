@@ -5,13 +5,15 @@ pose and the sensors' angles); a hit farther than ``STATIC_MATCH_M`` from the st
 obstacles is a *detection* (a person, a robot, clutter on the floor), and the cells within
 ``inflate_m`` of it (the body radius plus 6 cm: a detection is the near side of a person who
 keeps walking; 3.5 cm let them walk into the robot's side) are marked blocked with the time
-they were seen. Marks fade after ``fade_s`` without being seen again, so a person who walked away stops blocking the plan.
-The camera detector (the shipped ViT, at the camera rate) adds an obstacle in each flagged
-sector at the predicted distance, so a person is seen up to 0.5 m ahead, long before the
-IR (7 cm) does. What the static map explains (a known obstacle or wall in that sector's
+they were seen. Marks fade after ``fade_s`` without being seen again, so a person who
+walked away stops blocking the plan. The camera detector (the shipped ViT, at the camera
+rate) adds an obstacle in each flagged sector at the predicted distance, so a person is
+seen up to 0.5 m ahead, long before the IR (7 cm) does. What the static map explains (a known obstacle or wall in that sector's
 wedge, five rays across the sector from 5 cm short of the predicted range bin to 15 cm past
 it), known clutter and drop-zone floor markings are dropped: the detector flags those
-too, and without this filter missions stalled on phantom obstacles. Neighbours relayed by the ground are marked the same way, every tick.
+too, and without this filter missions stalled on phantom obstacles. Neighbours relayed by
+the ground are marked the same way, every tick. IR, camera and neighbour marks are kept
+apart, so a caller can leave out the camera's or the neighbours'.
 
 The emergency stop: any of the four front sensors (ps0, ps1, ps6, ps7) closer than
 ``stop_m`` to something stops the wheels until it clears; the two rear ones (ps3, ps4)
@@ -50,7 +52,7 @@ class ObstacleMemory:
     fade_s: float = 3.0
     inflate_m: float = EPUCK.body_radius_m + 0.06
     stop_m: float = 0.012
-    seen_s: np.ndarray = field(init=False)  # last time each cell was seen blocked by IR or a neighbour (-inf never)
+    seen_s: np.ndarray = field(init=False)  # last time each cell was seen blocked by IR (-inf never)
     camera_seen_s: np.ndarray = field(init=False)  # ... by the camera
     neighbour_seen_s: np.ndarray = field(init=False)  # ... by a neighbour robot the ground relays
     detections: list[Detection] = field(default_factory=list)

@@ -58,32 +58,32 @@ def _write_stats(path: Path, core: AgentCore, tick_s: list[float], log) -> None:
     path.write_text(json.dumps(stats, indent=2) + "\n")
 
 
+def _load_onnx(models_dir: str | None, name: str, load):
+    """``load`` applied to ``name``.onnx in ``models_dir`` (else the shipped one), or (None, reason)."""
+    from models.onnx_policy import shipped_model
+
+    try:
+        return load(Path(models_dir) / f"{name}.onnx" if models_dir else shipped_model(name)), None
+    except EpuckFleetError as error:
+        return None, str(error)
+
+
 def load_detector(models_dir: str | None, perception: str):
     """The camera detector, or (None, reason) when it cannot be used; (None, None) for IR only."""
     if perception == "ir":
         return None, None
-    try:
-        from models.onnx_detector import OnnxDetector
-        from models.onnx_policy import shipped_model
+    from models.onnx_detector import OnnxDetector
 
-        path = Path(models_dir) / "vit_detector.onnx" if models_dir else shipped_model("vit_detector")
-        return OnnxDetector.load(path), None
-    except EpuckFleetError as error:
-        return None, str(error)
+    return _load_onnx(models_dir, "vit_detector", OnnxDetector.load)
 
 
 def load_actor(models_dir: str | None, controller: str):
     """The MADDPG actor, or (None, reason) when it cannot be used; (None, None) for the classical controller."""
     if controller == "classical":
         return None, None
-    try:
-        from models.onnx_actor import OnnxActor
-        from models.onnx_policy import shipped_model
+    from models.onnx_actor import OnnxActor
 
-        path = Path(models_dir) / "maddpg_actor.onnx" if models_dir else shipped_model("maddpg_actor")
-        return OnnxActor.load(path), None
-    except EpuckFleetError as error:
-        return None, str(error)
+    return _load_onnx(models_dir, "maddpg_actor", OnnxActor.load)
 
 
 def run_agent(robot_id: int, scenario: Scenario, bridge_url: str, gcs_url: str, key, failsafe: FailsafeConfig,

@@ -69,7 +69,7 @@ def _watch(evasion: Evasion, hits_at, seconds: float, x=1.6, y=1.0, yaw=0.0, spe
     ir = (math.inf,) * 8
     for k in range(int(seconds * 20)):
         t = k * 0.05
-        wheels = evasion.step(t, x, y, yaw, hits_at(t), ir, speed, blocked, True)
+        wheels = evasion.step(t, x, y, yaw, hits_at(t), ir, speed, lambda: blocked, True)
         if wheels is not None:
             return t, wheels
     return None
