@@ -18,6 +18,8 @@ import math
 import sys
 import time
 
+from models import cli_args
+
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -25,20 +27,23 @@ def _parser() -> argparse.ArgumentParser:
         description="The e-puck agent: drives one robot through its bridge (the twin or a real robot's "
                     "driver) and talks to the ground station over MAVLink 2. Never imports torch, the twin or the ground.",
     )
-    parser.add_argument("--id", type=int, required=True, help="robot id = MAVLink system id (1..250), as in the scenario")
+    parser.add_argument("--id", type=cli_args.int_range(1, 250, "robot id"), required=True, help="robot id = MAVLink system id (1..250), as in the scenario")
     parser.add_argument("--scenario", required=True, help="scenario file or shipped name, the same the twin and ground load")
-    parser.add_argument("--bridge", default="udpout:127.0.0.1:4560",
+    parser.add_argument("--bridge", type=cli_args.or_none(cli_args.udp_url), default="udpout:127.0.0.1:4560",
                         help="the twin's port for this robot: udpout:HOST:PORT (base port + the robot's index in the "
                              "scenario), or 'none' to run the fleet link alone, holding the start pose (default: %(default)s)")
-    parser.add_argument("--gcs", default="udpout:127.0.0.1:14550",
+    parser.add_argument("--gcs", type=cli_args.udp_url, default="udpout:127.0.0.1:14550",
                         help="the ground station: udpout:HOST:PORT (default: %(default)s)")
-    parser.add_argument("--key", help="signing key file (from `python -m ground keygen`); required unless --insecure")
+    parser.add_argument("--key", type=cli_args.existing_file,
+                        help="signing key file (from `python -m ground keygen`, mode 0600); required unless --insecure")
+    parser.add_argument("--allow-open-key", action="store_true",
+                        help="accept a key file that group or others may read (refused by default: `chmod 600` it)")
     parser.add_argument("--insecure", action="store_true", help="no MAVLink signing on the fleet link (prints a warning)")
     parser.add_argument("--failsafe", choices=["hold", "return", "continue", "off"], default="hold",
                         help="action when the ground's heartbeat is lost (default: %(default)s)")
-    parser.add_argument("--failsafe-timeout-s", type=float, default=5.0,
+    parser.add_argument("--failsafe-timeout-s", type=cli_args.positive_float, default=5.0,
                         help="wall-clock seconds without a ground heartbeat before the failsafe acts (default: %(default)s)")
-    parser.add_argument("--models", default=None,
+    parser.add_argument("--models", type=cli_args.existing_dir, default=None,
                         help="folder with pdqn_general.onnx and vit_detector.onnx and their cards "
                              "(default: the models shipped in models/onnx)")
     parser.add_argument("--planner", choices=["pdqn", "pdqn-unshielded", "astar"], default="pdqn",
@@ -51,22 +56,32 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--controller", choices=["maddpg", "classical"], default="maddpg",
                         help="who drives while neighbours are within 0.6 m: the classical controller with id-ordered "
                              "give-way (the baseline), or the shipped MADDPG actor (default: %(default)s)")
-    parser.add_argument("--log", default=None,
+    parser.add_argument("--log", type=cli_args.or_none(cli_args.output_file), default=None,
                         help="MCAP log file (default: runs/agent-ID-TIME.mcap; 'none' to log nothing)")
-    parser.add_argument("--charge-target", type=float, default=0.8,
+    parser.add_argument("--charge-target", type=cli_args.fraction, default=0.8,
                         help="state of charge to charge up to, 0..1 (default: %(default)s, spares the battery)")
-    parser.add_argument("--reserve", type=float, default=0.10,
+    parser.add_argument("--reserve", type=cli_args.fraction, default=0.10,
                         help="never plan to arrive at a charger with less than this state of charge (default: %(default)s)")
-    parser.add_argument("--stats", default=None, help="write tick timing and navigation figures as JSON here on exit")
-    parser.add_argument("--telemetry-hz", type=float, default=None,
+    parser.add_argument("--state", default=None,
+                        help="file that keeps the mission and its progress across restarts (default: agent-ID.state.json "
+                             "beside the log; 'none' keeps nothing). Start the agent again with the same --state and "
+                             "it carries on where it stopped")
+    parser.add_argument("--bridge-timeout-s", type=float, default=120.0,
+                        help="wall-clock seconds without a bridge tick before the agent gives up and exits 4; it reports "
+                             "the loss after 1 s and waits for the twin meanwhile (default: %(default)s)")
+    parser.add_argument("--join-when-armed", action="store_true",
+                        help="do not answer the twin's first tick until armed, so a twin started with --wait-for-agents "
+                             "holds its clock (and the batteries) until the ground has dispatched the fleet")
+    parser.add_argument("--stats", type=cli_args.output_file, default=None, help="write tick timing and navigation figures as JSON here on exit")
+    parser.add_argument("--telemetry-hz", type=cli_args.positive_float, default=None,
                         help="rate of every telemetry stream [Hz] (default: SYS_STATUS, BATTERY_STATUS, MISSION_CURRENT "
                              "1 Hz; LOCAL_POSITION_NED, ATTITUDE 4 Hz); MAV_CMD_SET_MESSAGE_INTERVAL changes them live")
     parser.add_argument("--probe", action="store_true",
                         help="only check the bridge: answer ticks with zero wheel speeds and print the sensors")
-    parser.add_argument("--ticks", type=int, default=20, help="with --probe: how many ticks to print (default: %(default)s)")
-    parser.add_argument("--timeout-s", type=float, default=5.0,
+    parser.add_argument("--ticks", type=cli_args.positive_int, default=20, help="with --probe: how many ticks to print (default: %(default)s)")
+    parser.add_argument("--timeout-s", type=cli_args.positive_float, default=5.0,
                         help="wall-clock wait for the first bridge tick before giving up (default: %(default)s)")
-    parser.add_argument("--duration-s", type=float, default=None, help="stop after this many wall seconds")
+    parser.add_argument("--duration-s", type=cli_args.positive_float, default=None, help="stop after this many wall seconds")
     return parser
 
 
@@ -103,7 +118,7 @@ def _run(args, scenario) -> int:
               file=sys.stderr)
         return 2
     else:
-        key = SigningKey.load(args.key)
+        key = SigningKey.load(args.key, allow_open_permissions=args.allow_open_key)
     failsafe = FailsafeConfig(enabled=args.failsafe != "off", timeout_s=args.failsafe_timeout_s,
                               action=args.failsafe if args.failsafe != "off" else "hold")
     from models.fleet import DEFAULT_STREAMS_HZ
@@ -115,13 +130,19 @@ def _run(args, scenario) -> int:
         from agent.battery import BatteryConfig
         from agent.runner import run_agent
 
-        log = None if args.log == "none" else Path(args.log or f"runs/agent-{args.id}-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
+        from agent.mission_store import default_state_path, next_free_log
+
+        wanted_log = None if args.log == "none" else Path(args.log or f"runs/agent-{args.id}-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
+        log = next_free_log(wanted_log) if wanted_log is not None else None  # a restart never overwrites a log
+        state = None if args.state == "none" else Path(args.state) if args.state else default_state_path(wanted_log, args.id)
         print(f"agent {args.id}: bridge {args.bridge}, fleet link {args.gcs}"
-              f"{' signed, key ' + key.fingerprint() if key else ' UNSIGNED'}, log {log}", file=sys.stderr, flush=True)
+              f"{' signed, key ' + key.fingerprint() if key else ' UNSIGNED'}, log {log}, state {state}", file=sys.stderr,
+              flush=True)
         return run_agent(args.id, scenario, args.bridge, args.gcs, key, failsafe, log, args.models, args.planner,
                          BatteryConfig(reserve_frac=args.reserve, target_frac=args.charge_target), streams,
-                         args.duration_s, stats_path=Path(args.stats) if args.stats else None,
-                         perception=args.perception, controller=args.controller)
+                         args.duration_s, bridge_timeout_s=args.bridge_timeout_s,
+                         stats_path=Path(args.stats) if args.stats else None, perception=args.perception,
+                         controller=args.controller, state_path=state, join_when_armed=args.join_when_armed)
     started = time.monotonic()
     told_no_bridge = False
     with VehicleEndpoint(args.id, scenario, args.gcs, key, failsafe, streams) as vehicle:

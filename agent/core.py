@@ -75,7 +75,12 @@ CRITICAL_FRAC = 0.08  # a waiting robot this low gets the pad sooner (half the l
 PARK_MIN_M, PARK_MAX_M = STANDOFF_M + 0.10, STANDOFF_M + 0.30  # where a robot done with a pad parks
 GO_ON_SPARE_FRAC = 0.10
 DOCK_GIVE_UP_S = 12.0  # a fine approach that has not reached the pad by then backs out and tries again
-EVADE_MODES = (AgentMode.READY, AgentMode.NAVIGATING, AgentMode.SERVICING, AgentMode.RETURNING, AgentMode.RESUMING)
+# Stepping out of someone's way is a reflex, not a mission action: it works disarmed (idle, a restarted agent
+# waiting for the ground), holding (failsafe) and waiting, as well as at work. Not on a pad (the queue's business),
+# and not flat or without a bridge.
+EVADE_MODES = (AgentMode.IDLE, AgentMode.READY, AgentMode.NAVIGATING, AgentMode.SERVICING, AgentMode.RETURNING,
+               AgentMode.RESUMING, AgentMode.FAILSAFE_HOLD)
+CLOCK_JUMP_BACK_S = 0.5  # the bridge's time went back this much: a restarted twin
 CAMERA_DISTRUST_REPLANS = 8  # avoidance replans on one leg before its camera-only detections are left out
 HOLD_OFF_S = 15.0  # a pad given up to another robot is left to it this long (or until it is on it)
 
@@ -125,6 +130,8 @@ class AgentCore:
         self._gripper_sent: bool = False
         self._gripper_result: int | None = None
         self._gripper_tries = 0  # resends after no answer
+        self.carrying = False  # the gripper holds an item (persisted; reconciled with the robot's gripper ACK)
+        self._gripper_holding: bool | None = None  # what the last gripper ACK said the gripper holds
         self._regrabs = 0  # re-approaches after a failed grab
         self._regrab_xy: tuple[float, float] | None = None
         self._pullover: tuple[float, float] | None = None
@@ -280,6 +287,8 @@ class AgentCore:
         """Decide this tick: (left, right wheel speeds [rad/s], gripper action or None)."""
         self.now_wall = time.monotonic() if now_wall is None else now_wall
         self.counters.ticks += 1
+        if frame.time_usec / 1e6 < self.now_s - CLOCK_JUMP_BACK_S:
+            self._clock_went_back(frame.time_usec / 1e6)
         self.now_s = frame.time_usec / 1e6
         s = self.vehicle.state
         s.time_boot_ms = frame.time_usec // 1000
@@ -300,6 +309,7 @@ class AgentCore:
         for ack_command, ack_result in frame.acks:
             if ack_command == mavlink.MAV_CMD_DO_GRIPPER:
                 self._gripper_result = ack_result
+                self._gripper_holding = frame.gripper_holding
 
         t_sense = time.perf_counter()
         self._last_ir = frame.ir_m
@@ -353,7 +363,7 @@ class AgentCore:
         hits = [(d.x_m, d.y_m) for d in self._ir_found
                 if all(math.dist((d.x_m, d.y_m), n) > EPUCK.body_radius_m + 0.03 for n in self._neighbours.values())]
         evade = self.evasion.step(self.now_s, x, y, yaw, hits, frame.ir_m, math.hypot(st.vx_mps, st.vy_mps),
-                                  self._blocked, st.armed and self.mode in EVADE_MODES)
+                                  self._blocked, self.mode in EVADE_MODES)
         if evade is not None:
             if self.evasion.count != self.counters.evasions:
                 self.counters.evasions = self.evasion.count
@@ -385,6 +395,53 @@ class AgentCore:
             self._event("emergency stop cleared: resuming")
         self._was_emergency = False
         return left, right, grip
+
+    def bridge_lost(self, silent_s: float, url: str) -> None:
+        """No tick from the robot for ``silent_s`` (wall clock): say so loudly and keep the mission."""
+        self._mode_before_lost = self.mode
+        mission = self.vehicle.mission
+        self.vehicle.bridge_ok = False
+        self._say(mavlink.MAV_SEVERITY_CRITICAL, f"bridge lost: no tick from {url} for {silent_s:.1f} s; mission "
+                  f"{mission.mission_id} kept at item {mission.current}/{len(mission.items)}, waiting for the robot")
+        self._set_mode(AgentMode.BRIDGE_LOST, "no bridge")
+
+    def bridge_back(self, silent_s: float) -> None:
+        """Ticks again: carry on from the state the loss interrupted (a command meanwhile wins)."""
+        self.vehicle.bridge_ok = True
+        before = getattr(self, "_mode_before_lost", AgentMode.IDLE)
+        if self.vehicle._mode_before_failsafe == AgentMode.BRIDGE_LOST:
+            self.vehicle._mode_before_failsafe = before
+        self._say(mavlink.MAV_SEVERITY_NOTICE, f"bridge back after {silent_s:.1f} s")
+        self.nav.leg = None
+        if self.mode == AgentMode.BRIDGE_LOST:
+            if before in (AgentMode.SERVICING, AgentMode.DOCKING, AgentMode.CHARGING, AgentMode.RESUMING):
+                before = AgentMode.NAVIGATING if self._after_charge != "resume" else AgentMode.RESUMING
+                if self._charger is not None and self.vehicle.mission.current < len(self._items()):
+                    before = AgentMode.RETURNING  # it was at a charger: go (back) there
+            if not self.vehicle.state.armed:
+                before = AgentMode.IDLE
+            self._set_mode(before, "bridge back")
+
+    def _clock_went_back(self, now_s: float) -> None:
+        """A restarted twin: its clock starts again and the robot may stand somewhere else. Timers that
+        compare against the old clock restart, what was seen is forgotten, and the leg is planned again."""
+        self._event(f"bridge clock went back from {self.now_s:.1f} s to {now_s:.1f} s (twin restarted): "
+                    f"replanning from the robot's pose", 3)
+        self._phase_started_s = now_s
+        self._backoff_until_s = self._emergency_since_s = -math.inf
+        self._plan_logged_s = -math.inf
+        self._last_replan_s = -math.inf
+        self._last_energy_j = math.nan
+        self._last_xy = (math.nan, math.nan)
+        self._hold_off_pad = None
+        self._parking = self._pullover = self._regrab_xy = None
+        self._gripper_sent = False
+        self.nav.leg = None
+        self.memory.seen_s[:] = -math.inf
+        self.memory.camera_seen_s[:] = -math.inf
+        self.memory.neighbour_seen_s[:] = -math.inf
+        self.memory.detections = []
+        self.evasion = Evasion(self.scenario.grid)
 
     def _requests(self) -> None:
         for name, value in self.vehicle.requests:
@@ -617,6 +674,12 @@ class AgentCore:
                     self._gripper_tries += 1
                     self._gripper_sent = False
                     return 0.0, 0.0, None
+                if self._gripper_result is not None and self._gripper_result != mavlink.MAV_RESULT_ACCEPTED \
+                        and self._gripper_holding is grab:
+                    # refused, yet the gripper is already as this item wants it: the command ran before a restart
+                    self._event(f"item {mission.current}: gripper already {'holding' if grab else 'empty'}: "
+                                f"counted done (the robot's gripper state)", 3)
+                    self._gripper_result = mavlink.MAV_RESULT_ACCEPTED
                 previous = items[mission.current - 1] if mission.current > 0 else None
                 if (grab and self._gripper_result not in (None, mavlink.MAV_RESULT_ACCEPTED) and self._regrabs < REGRABS
                         and previous is not None and previous.command == mavlink.MAV_CMD_NAV_WAYPOINT):
@@ -626,8 +689,9 @@ class AgentCore:
                     self._event(f"item {mission.current}: grab failed; closing in on the pick point to try again", 3)
                     return 0.0, 0.0, None
                 if self._gripper_result != mavlink.MAV_RESULT_ACCEPTED:
-                    self._say(mavlink.MAV_SEVERITY_WARNING, f"item {mission.current}: gripper "
-                              f"{'failed' if self._gripper_result is not None else 'gave no answer'}")
+                    self._gripper_failed(grab)
+                    return 0.0, 0.0, None
+                self.carrying = grab
                 self._finish_item()
                 return 0.0, 0.0, None
             if item.command == mavlink.MAV_CMD_NAV_WAYPOINT:  # a hold must be still, at the point, for its whole time
@@ -720,6 +784,32 @@ class AgentCore:
             self._set_mode(AgentMode.NAVIGATING, f"resuming at item {target}")
             return 0.0, 0.0, None
         return 0.0, 0.0, None
+
+    def _gripper_failed(self, grab: bool) -> None:
+        """A gripper item that did not work is given up, never reported reached. A failed grab takes the
+        drop that went with it along (the waypoint to the drop zone and the release): there is nothing to carry
+        there. A failed release keeps the load and goes on (the twin judges the task)."""
+        mission = self.vehicle.mission
+        items = self._items()
+        first = mission.current
+        skipped = [first]
+        if grab:
+            for seq in range(first + 1, len(items)):
+                item = items[seq]
+                if item.command not in (mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_DO_GRIPPER):
+                    break  # a charge stop: the drop was before it, or there is none
+                skipped.append(seq)
+                if item.command == mavlink.MAV_CMD_DO_GRIPPER and item.param2 != mavlink.GRIPPER_ACTION_GRAB:
+                    break  # the release that went with the grab
+                if item.command == mavlink.MAV_CMD_DO_GRIPPER:
+                    skipped.pop()  # the next task's grab: the drop was not there
+                    skipped.pop()  # ... nor its pick waypoint
+                    break
+        what = "failed" if self._gripper_result is not None else "gave no answer"
+        self._say(mavlink.MAV_SEVERITY_ERROR, f"item {first}: {'grab' if grab else 'release'} {what}; giving up "
+                  f"item{'s' if len(skipped) > 1 else ''} {', '.join(map(str, skipped))}")
+        mission.give_up(skipped)
+        self._set_mode(AgentMode.NAVIGATING, f"item {first} given up")
 
     def _finish_item(self) -> None:
         mission = self.vehicle.mission

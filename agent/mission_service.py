@@ -53,9 +53,11 @@ class MissionService:
         self.mission_id = 0
         self.current = 0
         self.reached: set[int] = set()
+        self.failed: set[int] = set()  # items given up: never reported reached
         self._upload: _Upload | None = None
         self._finished: tuple[tuple[int, int], int, int] | None = None  # (partner, last seq, result) of the last upload
         self.on_new_mission: Callable[[], None] | None = None
+        self.on_change: Callable[[], None] | None = None  # persist: called before a change is announced
 
     # -- incoming ------------------------------------------------------------------------
 
@@ -151,8 +153,23 @@ class MissionService:
         self.mission_id = (self.mission_id + 1) & 0xFFFFFFFF or 1
         self.current = 0
         self.reached = set()
+        self.failed = set()
+        self._changed()
         if self.on_new_mission:
             self.on_new_mission()
+
+    def _changed(self) -> None:
+        if self.on_change is not None:
+            self.on_change()
+
+    def restore(self, items: list[MissionItem], mission_id: int, current: int, reached: set[int],
+                failed: set[int]) -> None:
+        """Take back a mission saved before a restart (``agent.mission_store``), announcing nothing."""
+        self.items = list(items)
+        self.mission_id = mission_id
+        self.current = min(max(current, 0), len(self.items))
+        self.reached = set(reached)
+        self.failed = set(failed)
 
     def _on_request_list(self, message, now: float) -> None:
         partner = self._partner(message)
@@ -191,15 +208,24 @@ class MissionService:
         if not 0 <= seq < max(len(self.items), 1) or not self.items:
             return False
         self.current = seq
+        self._changed()
         self.send(self.current_message())
         return True
 
     def item_reached(self, seq: int) -> None:
-        """Report item ``seq`` reached and move on to the next one."""
+        """Report item ``seq`` reached and move on to the next one (saved before it is announced)."""
         self.reached.add(seq)
-        self.send(mavlink.MAVLink_mission_item_reached_message(seq))
         if seq == self.current and self.current < len(self.items):
             self.current += 1
+        self._changed()
+        self.send(mavlink.MAVLink_mission_item_reached_message(seq))
+        self.send(self.current_message())
+
+    def give_up(self, seqs: list[int]) -> None:
+        """Mark items ``seqs`` (the current one first) failed and move past them: no ``MISSION_ITEM_REACHED``."""
+        self.failed.update(seqs)
+        self.current = min(max(seqs) + 1, len(self.items))
+        self._changed()
         self.send(self.current_message())
 
     def current_message(self, state: int | None = None):

@@ -1,4 +1,18 @@
-"""The agent process's loop: bridge tick in, decide, wheels out, fleet link and log between."""
+"""The agent process's loop: bridge tick in, decide, wheels out, fleet link and log between.
+
+State that must outlive the process (the mission, its progress, what the gripper holds)
+is saved by ``agent.mission_store`` whenever it changes and taken back at start, so an
+agent killed mid-mission and started again with the same command carries on: the ground
+re-arms it and starts it at the item it was on. A restart never overwrites a log (the new
+one is ``NAME.restart-N.mcap``).
+
+The bridge: no tick for ``BRIDGE_LOST_AFTER_S`` (wall clock) is reported at once
+(``STATUSTEXT``, the ``BRIDGE_LOST`` state in the heartbeat, ``SYS_STATUS`` health bits
+cleared); the fleet link and the mission stay up and the agent waits for the robot. When
+ticks come back it carries on (a restarted twin: its clock starts again and the robot may
+stand at its start pose; the agent replans from wherever the twin puts it). Past
+``bridge_timeout_s`` it gives up and exits ``EXIT_BRIDGE_LOST``.
+"""
 
 from __future__ import annotations
 
@@ -14,6 +28,7 @@ from models.scenario import Scenario
 
 from agent.battery import BatteryConfig
 from agent.core import AgentCore
+from agent.mission_store import MissionStore, SavedMission
 from agent.telemetry_log import AgentLog
 from agent.vehicle import FailsafeConfig, VehicleEndpoint
 
@@ -86,11 +101,31 @@ def load_actor(models_dir: str | None, controller: str):
     return _load_onnx(models_dir, "maddpg_actor", OnnxActor.load)
 
 
+BRIDGE_LOST_AFTER_S = 1.0  # [s] wall clock without a datagram from the bridge
+EXIT_BRIDGE_LOST = 4
+
+
+def _restore(store: MissionStore, vehicle: VehicleEndpoint, core: AgentCore) -> None:
+    """Take back the mission saved before a restart, and say what was taken back."""
+    saved = store.load()
+    if store.damaged is not None:
+        core._say(mavlink.MAV_SEVERITY_WARNING, store.reason)
+    if saved is None or not saved.items:
+        return
+    vehicle.mission.restore(saved.items, saved.mission_id, saved.current, saved.reached, saved.failed)
+    core.carrying = saved.carrying
+    done = len(saved.reached)
+    core._say(mavlink.MAV_SEVERITY_NOTICE, f"restored mission {saved.mission_id} after a restart: item {saved.current} "
+              f"of {len(saved.items)}, {done} done{', carrying' if saved.carrying else ''}")
+
+
 def run_agent(robot_id: int, scenario: Scenario, bridge_url: str, gcs_url: str, key, failsafe: FailsafeConfig,
               log_path: Path | None, models_dir: str | None = None, planner: str = "pdqn",
               battery: BatteryConfig | None = None, streams_hz=None, duration_s: float | None = None,
-              idle_timeout_s: float = 30.0, stats_path: Path | None = None, perception: str = "vit",
-              controller: str = "maddpg") -> int:
+              bridge_timeout_s: float = 120.0, stats_path: Path | None = None, perception: str = "vit",
+              controller: str = "maddpg", state_path: Path | None = None, join_when_armed: bool = False) -> int:
+    """Run the agent until SIGTERM/SIGINT, ``duration_s`` or a bridge lost for ``bridge_timeout_s``;
+    the exit status (0, or ``EXIT_BRIDGE_LOST``)."""
     stop = {"now": False}
 
     def _stop(signum, frame):  # noqa: ARG001
@@ -116,22 +151,43 @@ def run_agent(robot_id: int, scenario: Scenario, bridge_url: str, gcs_url: str, 
             core.nav.shield = planner != "pdqn-unshielded"
             start = scenario.robot(robot_id).start
             vehicle.state.x_m, vehicle.state.y_m = start.x_m, start.y_m
+            if state_path is not None:
+                store = MissionStore(state_path, scenario.name, robot_id)
+                _restore(store, vehicle, core)
+                mission = vehicle.mission
+                mission.on_change = lambda: store.save(SavedMission(
+                    scenario.name, robot_id, mission.mission_id, mission.items, mission.current, mission.reached,
+                    mission.failed, core.carrying, core.now_s))
             if model_error:
                 vehicle.statustext(mavlink.MAV_SEVERITY_CRITICAL, f"arming blocked: {vehicle.arm_blocker}")
             core._event(f"agent {robot_id} up: scenario {scenario.name}, planner {planner if learned else 'astar'}")
-            last_tick = time.monotonic()
             tick_s: list[float] = []
+            lost = False
+            exit_code = 0
             while not stop["now"] and (duration_s is None or time.monotonic() - started < duration_s):
                 frame = bridge.recv_frame(0.05)
                 vehicle.poll(0.0)
+                silent = time.monotonic() - max(bridge.last_heard_s, started)
                 if frame is None:
-                    if time.monotonic() - last_tick > idle_timeout_s:
-                        print(f"agent {robot_id}: no bridge tick for {idle_timeout_s:g} s; exiting", file=sys.stderr)
+                    if not lost and silent > BRIDGE_LOST_AFTER_S:
+                        lost = True
+                        print(f"agent {robot_id}: bridge lost: no tick from {bridge_url} for {silent:.1f} s; "
+                              f"waiting for it (giving up after {bridge_timeout_s:g} s)", file=sys.stderr, flush=True)
+                        core.bridge_lost(silent, bridge_url)
+                    if silent > bridge_timeout_s:
+                        print(f"agent {robot_id}: error: no tick from {bridge_url} for {bridge_timeout_s:g} s; is the "
+                              f"twin (or the robot's driver) running? Exiting with {EXIT_BRIDGE_LOST}", file=sys.stderr)
+                        exit_code = EXIT_BRIDGE_LOST
                         break
                     continue
-                last_tick = time.monotonic()
+                if lost:
+                    lost = False
+                    print(f"agent {robot_id}: bridge back", file=sys.stderr, flush=True)
+                    core.bridge_back(silent)
                 sensed = time.perf_counter()
                 left, right, grip = core.tick(frame)
+                if join_when_armed and frame.time_usec == 0 and not vehicle.state.armed:
+                    continue  # hold the twin's clock at zero (it waits for every robot) until the ground has armed us
                 if grip is not None:
                     bridge.gripper(grip)
                 bridge.send_wheels(frame.time_usec, left, right)
@@ -141,4 +197,4 @@ def run_agent(robot_id: int, scenario: Scenario, bridge_url: str, gcs_url: str, 
     finally:
         if log is not None:
             log.close()
-    return 0
+    return exit_code

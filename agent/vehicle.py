@@ -131,6 +131,8 @@ class VehicleEndpoint:
         self._rejections_reported = 0
         self._next_rejection_report_s = 0.0
         self.arm_blocker: str | None = None  # why arming is refused (e.g. a model failed its card check)
+        self._bridge_ok = True  # ticks arrive from the robot (the twin or its driver); SYS_STATUS health says so
+        self._bridge_lost_wall_s = 0.0
         self.log_hook = None  # called as log_hook("tx" | "rx", message) for every MAVLink message
         self._closed = False
 
@@ -192,9 +194,10 @@ class VehicleEndpoint:
                 -1 if math.isnan(s.remaining_frac) else int(round(s.remaining_frac * 100)), 0, s.charge_state)
         if msg_id == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
             sensors = mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+            healthy = sensors if self.bridge_ok else 0  # no bridge: neither the motors nor the battery are known
             stats = self.codec.signing_stats
             return mavlink.MAVLink_sys_status_message(
-                sensors, sensors, sensors, 0, 65535 if math.isnan(s.voltage_v) else int(s.voltage_v * 1000),
+                sensors, sensors, healthy, 0, 65535 if math.isnan(s.voltage_v) else int(s.voltage_v * 1000),
                 -1 if math.isnan(s.current_a) else int(s.current_a * 100),
                 -1 if math.isnan(s.remaining_frac) else int(round(s.remaining_frac * 100)),
                 0, min(65535, self.codec.bad_messages + stats.rejected), 0, 0, 0, 0)
@@ -207,6 +210,20 @@ class VehicleEndpoint:
                     | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
             return mavlink.MAVLink_autopilot_version_message(caps, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.robot_id)
         return None
+
+    @property
+    def bridge_ok(self) -> bool:
+        return self._bridge_ok
+
+    @bridge_ok.setter
+    def bridge_ok(self, ok: bool) -> None:
+        """While the bridge is lost the robot's clock stands still, so telemetry runs on the wall clock
+        from the moment of the loss (a GCS keeps seeing SYS_STATUS with the health bits cleared)."""
+        if ok != self._bridge_ok:
+            self._bridge_ok = ok
+            self._bridge_lost_wall_s = time.monotonic()
+            if not ok:
+                self._send(self._telemetry(mavlink.MAVLINK_MSG_ID_SYS_STATUS))
 
     # -- receiving ----------------------------------------------------------------------
 
@@ -291,11 +308,15 @@ class VehicleEndpoint:
                 if s.mode == AgentMode.DEPLETED:
                     self.statustext(mavlink.MAV_SEVERITY_WARNING, "arm refused: battery depleted")
                     return mavlink.MAV_RESULT_DENIED
+                if s.mode == AgentMode.BRIDGE_LOST:
+                    self.statustext(mavlink.MAV_SEVERITY_WARNING, "arm refused: no bridge to the robot")
+                    return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
                 if not s.armed:
                     s.armed = True
                     self.set_mode(AgentMode.READY, "armed")
                 return mavlink.MAV_RESULT_ACCEPTED
-            moving = s.mode not in (AgentMode.IDLE, AgentMode.READY, AgentMode.CHARGING, AgentMode.FAILSAFE_HOLD)
+            moving = s.mode not in (AgentMode.IDLE, AgentMode.READY, AgentMode.CHARGING, AgentMode.FAILSAFE_HOLD,
+                                    AgentMode.BRIDGE_LOST)
             if moving and int(m.param2) != FORCE_DISARM:
                 self.statustext(mavlink.MAV_SEVERITY_WARNING, f"disarm refused while {s.mode.label} (param2={FORCE_DISARM} forces)")
                 return mavlink.MAV_RESULT_DENIED
@@ -372,6 +393,8 @@ class VehicleEndpoint:
             self._next_heartbeat_s = now + 1.0
             self._send_heartbeat()
         stream_clock = self.state.time_boot_ms / 1000.0  # telemetry runs on the robot's (simulation) clock
+        if not self._bridge_ok:
+            stream_clock += now - self._bridge_lost_wall_s
         for msg_id, interval in self._interval_s.items():
             if math.isfinite(interval) and (stream_clock >= self._due_s[msg_id] or stream_clock < self._due_s[msg_id] - 10 * interval):
                 self._due_s[msg_id] = max(self._due_s[msg_id] + interval, stream_clock)

@@ -8,7 +8,15 @@ down in order and writes a summary computed from the twin's ground truth, with p
 A child that dies is reported with the path to its log and the demo exits non-zero.
 
 ``run`` is the same ground station attached to a fleet it did not start: the twin and the
-agents are started by hand (see the README), possibly on other machines.
+agents are started by hand (see the README), possibly on other machines. Its run folder
+(``--out``) keeps its plan file (``plan.json``): a ``ground run`` started again with the
+same folder re-attaches to the fleet and carries on (``ground.fleet_supervisor``).
+
+Both can put the fault-injecting proxy (``ground.netem``) on the fleet link (``--netem
+drop=0.2,duplicate=0.05,reorder=0.05``) to see the fleet work through a lossy network. The
+demo holds the twin's clock at zero until every robot is armed (``--wait-for-agents`` and
+the agents' ``--join-when-armed``), so however long a lossy upload takes, no battery drains
+before the fleet is dispatched.
 
 The demo shrinks every battery to ``--battery-wh`` (default 0.1 Wh; a real e-puck has
 5 Wh) so that charging shows within a few minutes: the schedule then contains charge
@@ -33,6 +41,7 @@ from models.scenario import load_scenario
 from models.signing import SigningKey
 
 from ground.fleet_link import FleetLink
+from ground.fleet_supervisor import FleetSupervisor, PlanFile, new_plan_file
 from ground.procs import FleetProcesses, ProcessError
 
 
@@ -41,6 +50,7 @@ class FleetView:
 
     def __init__(self, link: FleetLink, robot_ids: list[int], totals: dict[int, int], scenario) -> None:
         self.link, self.robot_ids, self.totals, self.scenario = link, robot_ids, totals, scenario
+        self.progress = lambda rid: (len(self.link.status(rid).items_reached), self.totals.get(rid, 0))
         self.tty = sys.stdout.isatty()
         self._live = None
         self._last_line = 0.0
@@ -53,13 +63,13 @@ class FleetView:
 
     def _row(self, rid: int) -> list[str]:
         s = self.link.status(rid)
-        done = len(s.items_reached)
+        done, total = self.progress(rid)
         charger = ""
         if s.mode in (AgentMode.RETURNING, AgentMode.DOCKING, AgentMode.CHARGING):
             near = min(self.scenario.chargers, key=lambda c: math.dist(c.pose.xy, (s.x_m, s.y_m))) if math.isfinite(s.x_m) else None
             charger = near.id if near else ""
         return [str(rid), s.mode.label + (" (lost)" if s.lost else ""), f"{s.battery_frac:.0%}" if math.isfinite(s.battery_frac) else "?",
-                f"{done}/{self.totals.get(rid, 0)}", charger, f"{s.time_boot_ms / 1000:.0f}", self.warnings.get(rid, "")]
+                f"{done}/{total}", charger, f"{s.time_boot_ms / 1000:.0f}", self.warnings.get(rid, "")]
 
     def _table(self):
         from rich.table import Table
@@ -93,32 +103,23 @@ class FleetView:
             self._live = None
 
 
-def _all_done(link: FleetLink, totals: dict[int, int]) -> bool:
-    return all(link.status(rid).mission_done(total) for rid, total in totals.items() if total)
-
-
-def operate(link: FleetLink, scenario, robot_ids: list[int], plan, timeout_s: float, check=lambda: None,
-            view: FleetView | None = None) -> bool:
-    """Upload, arm, start; watch until every mission is done. True when all finished."""
-    totals = {rid: len(plan.items.get(rid, [])) for rid in robot_ids}
-    for rid in robot_ids:
-        if totals[rid]:
-            link.upload_mission(rid, plan.items[rid])
-    for rid in robot_ids:  # robots with nothing to do are armed too, so that they can go and charge when low
-        link.arm(rid)
-    for rid in robot_ids:
-        if totals[rid]:
-            link.start_mission(rid)
-    view = view or FleetView(link, robot_ids, totals, scenario)
-    view.totals = totals
+def operate(link: FleetLink, plan: PlanFile, timeout_s: float, check=lambda: None, view: FleetView | None = None,
+            reassign_after_s: float = 30.0) -> bool:
+    """Dispatch and supervise (``ground.fleet_supervisor``) until every robot's share of ``plan`` is
+    behind it (True), a robot runs flat or ``timeout_s`` (wall clock) passes (False)."""
+    supervisor = FleetSupervisor(link, plan, reassign_after_s)
+    robot_ids = list(plan.robots)
+    view = view or FleetView(link, robot_ids, {}, None)
+    view.progress = supervisor.progress
     deadline = time.monotonic() + timeout_s
     try:
         while time.monotonic() < deadline:
             check()
+            supervisor.step()
             view.update()
-            if _all_done(link, totals):
+            if supervisor.all_done():
                 return True
-            flat = [rid for rid in robot_ids if link.status(rid).mode == AgentMode.DEPLETED]
+            flat = [rid for rid in robot_ids if rid in link.robots and link.status(rid).mode == AgentMode.DEPLETED]
             if flat:  # a robot must never run flat: no point going on
                 print(f"ground: robot{'s' if len(flat) > 1 else ''} {', '.join(map(str, flat))} ran flat; stopping",
                       file=sys.stderr, flush=True)
@@ -127,6 +128,33 @@ def operate(link: FleetLink, scenario, robot_ids: list[int], plan, timeout_s: fl
         return False
     finally:
         view.close()
+
+
+def parse_netem(spec: str):
+    """``drop=0.2,duplicate=0.05,reorder=0.05,seed=1`` -> (Impairment, seed); raises ValueError naming the bad part."""
+    from ground.netem import Impairment
+
+    fields = {f.name: f.type for f in dataclasses.fields(Impairment)}
+    values: dict = {}
+    seed = 0
+    for part in filter(None, (p.strip() for p in spec.split(","))):
+        name, sep, text = part.partition("=")
+        name = name.strip().replace("-", "_")
+        if not sep or (name not in fields and name != "seed"):
+            raise ValueError(f"{part!r}: expected NAME=VALUE with NAME one of {', '.join(sorted(fields) + ['seed'])}")
+        try:
+            value = float(text)
+        except ValueError:
+            raise ValueError(f"{part!r}: {text!r} is not a number") from None
+        if name == "seed":
+            seed = int(value)
+        elif name == "partition":
+            values[name] = bool(value)
+        else:
+            if value < 0 or (not name.endswith("_ms") and value > 1):
+                raise ValueError(f"{part!r}: a probability is 0..1, a time in ms is >= 0")
+            values[name] = value
+    return Impairment(**values), seed
 
 
 def _demo_scenario(name: str, robots: int, battery_wh: float, out: Path, tasks: int | None = None) -> Path:
@@ -157,6 +185,8 @@ class DemoConfig:
     timeout_s: float = 170.0  # wall-clock limit for the missions
     plots: bool = True
     live_view: bool = True  # the fleet view (a live table on a terminal, lines otherwise)
+    netem: str | None = None  # impairments of the fleet link, e.g. "drop=0.2,duplicate=0.05,reorder=0.05"
+    reassign_after_s: float = 30.0  # a robot lost this long (wall clock) has its tasks dealt to the others
 
 
 @dataclass
@@ -173,14 +203,16 @@ def run_demo(config: DemoConfig) -> DemoResult:
     from ground.summary import build_summary, plot_paths, plot_soc, read_truth
 
     started = time.monotonic()
+    impairment = parse_netem(config.netem) if config.netem else None  # bad input: an error before anything is written
+    load_scenario(config.scenario).with_robots(config.robots)
     out = config.out or Path("runs") / f"demo-{Path(config.scenario).stem}-{time.strftime('%Y%m%d-%H%M%S')}"
     out.mkdir(parents=True, exist_ok=True)
+    scenario_path = _demo_scenario(config.scenario, config.robots, config.battery_wh, out, config.tasks)
+    scenario = load_scenario(scenario_path)
     key_path = out / "fleet.key"
     key = SigningKey.generate()
     key.save(key_path, overwrite=True)
     key = SigningKey.load(key_path)
-    scenario_path = _demo_scenario(config.scenario, config.robots, config.battery_wh, out, config.tasks)
-    scenario = load_scenario(scenario_path)
     robot_ids = [r.id for r in scenario.robots]
     print(f"demo: {scenario.name}, {len(robot_ids)} robots, {len(scenario.tasks)} tasks, run folder {out}, "
           f"signing key {key.fingerprint()}", flush=True)
@@ -190,8 +222,19 @@ def run_demo(config: DemoConfig) -> DemoResult:
     ok = False
     exit_code = 0
     error = ""
+    plan_file = new_plan_file(out / "plan.json", scenario.name, plan, robot_ids,
+                              {"algorithm": plan.algorithm, "seed": config.seed})
+    proxy = None
     with FleetLink(key, host="127.0.0.1", port=0) as link:
-        procs = FleetProcesses(str(scenario_path), robot_ids, link.port, key_path, out,
+        gcs_port = link.port
+        if impairment is not None:
+            from ground.netem import NetemProxy
+
+            proxy = NetemProxy(("127.0.0.1", link.port), impairment[0], impairment[1])
+            gcs_port = proxy.port
+            print(f"demo: fleet link through the fault proxy on udp 127.0.0.1:{proxy.port}: {config.netem}", flush=True)
+        procs = FleetProcesses(str(scenario_path), robot_ids, gcs_port, key_path, out,
+                               agent_args={rid: ["--join-when-armed"] for rid in robot_ids},
                                twin_args=["--seed", str(config.seed)])
         view = None
         try:
@@ -199,7 +242,7 @@ def run_demo(config: DemoConfig) -> DemoResult:
             link.wait_for_robots(robot_ids, timeout_s=60)
             view = FleetView(link, robot_ids, {}, scenario) if config.live_view else _QuietView()
             link.on_event = lambda rid, text: view.note(rid, text)
-            ok = operate(link, scenario, robot_ids, plan, config.timeout_s, procs.check, view)
+            ok = operate(link, plan_file, config.timeout_s, procs.check, view, config.reassign_after_s)
         except ProcessError as failure:
             error = str(failure)
             print(f"demo: error: {failure}", file=sys.stderr, flush=True)
@@ -211,6 +254,9 @@ def run_demo(config: DemoConfig) -> DemoResult:
             if view is not None:
                 view.close()
             report = procs.stop()
+            if proxy is not None:
+                (out / "netem.json").write_text(json.dumps(dataclasses.asdict(proxy.counters), indent=2) + "\n")
+                proxy.close()
     if report is None:
         print(f"demo: the twin wrote no report; see {out / 'twin.log'}", file=sys.stderr)
         return DemoResult(exit_code or 3, out, None, error or "no twin report")
@@ -272,33 +318,76 @@ def demo(argv: list[str]) -> int:
     parser.add_argument("--timeout-s", type=float, default=defaults.timeout_s,
                         help="wall-clock limit for the missions (default: %(default)s)")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    _fault_options(parser)
     args = parser.parse_args(argv)
     if args.robots < 1 or (args.tasks is not None and args.tasks < 1):
         parser.error("--robots and --tasks must be at least 1")
-    result = run_demo(DemoConfig(args.scenario, args.robots, args.seed, args.out, args.battery_wh, args.tasks,
-                                 args.algorithm, args.budget, args.timeout_s, plots=not args.no_plots))
+    _check_netem(parser, args.netem)
+    from models.errors import EpuckFleetError
+
+    try:
+        result = run_demo(DemoConfig(args.scenario, args.robots, args.seed, args.out, args.battery_wh, args.tasks,
+                                     args.algorithm, args.budget, args.timeout_s, plots=not args.no_plots,
+                                     netem=args.netem, reassign_after_s=args.reassign_after_s))
+    except EpuckFleetError as error:
+        print(f"demo: error: {error}", file=sys.stderr)
+        return 2
     return result.exit_code
 
 
+def _fault_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--netem", metavar="SPEC", default=None,
+                        help="put the fault-injecting proxy on the fleet link, e.g. drop=0.2,duplicate=0.05,reorder=0.05 "
+                             "(names: drop, duplicate, reorder, delay_ms, jitter_ms, corrupt, burst_enter, burst_exit, "
+                             "reorder_ms, seed)")
+    parser.add_argument("--reassign-after-s", type=float, default=30.0,
+                        help="wall-clock seconds a robot may stay lost before its tasks not started yet go to the "
+                             "others (default: %(default)s)")
+
+
+def _check_netem(parser: argparse.ArgumentParser, spec: str | None) -> None:
+    if spec:
+        try:
+            parse_netem(spec)
+        except ValueError as error:
+            parser.error(f"--netem: {error}")
+
+
 def run(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="python -m ground run",
-                                     description="Attach the ground station to a running fleet (twin and agents started by "
-                                                 "hand), schedule the scenario's tasks, dispatch, and watch.")
-    parser.add_argument("--scenario", required=True, help="the scenario the twin and agents run")
-    parser.add_argument("--key", help="signing key file shared with the agents")
+    parser = argparse.ArgumentParser(
+        prog="python -m ground run",
+        description="Attach the ground station to a running fleet (twin and agents started by hand), schedule the "
+                    "scenario's tasks, dispatch, and watch until every mission is done. The run folder keeps the plan "
+                    "(plan.json): started again with the same --out, the ground re-attaches and carries on, re-planning "
+                    "nothing that is done.")
+    parser.add_argument("--scenario", required=True, help="the scenario the twin and agents run (shipped name or file)")
+    parser.add_argument("--key", help="signing key file shared with the agents (from `python -m ground keygen`)")
     parser.add_argument("--insecure", action="store_true", help="unsigned fleet link (prints a warning)")
+    parser.add_argument("--allow-open-key", action="store_true",
+                        help="accept a key file that others may read (refused otherwise: chmod 600 it)")
     parser.add_argument("--host", default="0.0.0.0", help="address to listen on (default: %(default)s)")
-    parser.add_argument("--port", type=int, default=14550, help="GCS UDP port (default: %(default)s)")
+    parser.add_argument("--port", type=int, default=14550, help="GCS UDP port the agents send to (default: %(default)s)")
     parser.add_argument("--robots", help="comma-separated robot ids to wait for (default: all in the scenario)")
-    parser.add_argument("--algorithm", default="mopfoa")
-    parser.add_argument("--budget", type=int, default=2000)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--timeout-s", type=float, default=600.0)
+    parser.add_argument("--algorithm", default="mopfoa", help="scheduler (default: %(default)s)")
+    parser.add_argument("--budget", type=int, default=2000, help="scheduler evaluations (default: %(default)s)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the scheduler (default: %(default)s)")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="run folder with the plan file; an existing plan there is re-attached to "
+                             "(default: runs/ground-SCENARIO-TIME)")
+    parser.add_argument("--wait-s", type=float, default=120.0,
+                        help="wall-clock seconds to wait for every robot to be heard (default: %(default)s)")
+    parser.add_argument("--timeout-s", type=float, default=600.0,
+                        help="wall-clock seconds for the missions to finish (default: %(default)s)")
+    _fault_options(parser)
     args = parser.parse_args(argv)
+    if not 1 <= args.port <= 65535:
+        parser.error(f"--port: {args.port} is not a UDP port (1..65535)")
+    _check_netem(parser, args.netem)
     from ground.dispatch import plan_fleet
+    from ground.fleet_supervisor import PlanFileError
     from ground.keys import load_key_or_insecure
 
-    key = load_key_or_insecure(args.key, args.insecure, "ground")
+    key = load_key_or_insecure(args.key, args.insecure, "ground", allow_open=args.allow_open_key)
     scenario = load_scenario(args.scenario)
     try:
         robot_ids = [int(r) for r in args.robots.split(",")] if args.robots else [r.id for r in scenario.robots]
@@ -307,14 +396,53 @@ def run(argv: list[str]) -> int:
     unknown = sorted(set(robot_ids) - {r.id for r in scenario.robots})
     if unknown:
         parser.error(f"--robots: {scenario.name} has no robot {', '.join(map(str, unknown))}")
-    # schedule for the robots that are there only (a twin started with --robots N runs the first N)
-    scenario = dataclasses.replace(scenario, robots=tuple(r for r in scenario.robots if r.id in robot_ids))
-    plan = plan_fleet(scenario, args.algorithm, args.budget, args.seed)
-    for line in plan.describe(scenario):
-        print("ground: " + line, flush=True)
-    with FleetLink(key, host=args.host, port=args.port) as link:
-        print(f"ground: listening on udp {args.host}:{link.port}; waiting for robots {robot_ids}", flush=True)
-        link.wait_for_robots(robot_ids, timeout_s=120)
-        ok = operate(link, scenario, robot_ids, plan, args.timeout_s)
-    print("ground: every mission finished" if ok else "ground: timed out before every mission finished")
+    out = args.out or Path("runs") / f"ground-{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    out.mkdir(parents=True, exist_ok=True)
+    plan_path = out / "plan.json"
+    if plan_path.exists():
+        try:
+            plan_file = PlanFile.load(plan_path, scenario.name)
+        except PlanFileError as error:
+            print(f"ground: error: {error}", file=sys.stderr)
+            return 2
+        if sorted(plan_file.robots) != sorted(robot_ids):
+            print(f"ground: error: {plan_path} plans for robots {sorted(plan_file.robots)}, not {sorted(robot_ids)}",
+                  file=sys.stderr)
+            return 2
+        done = sum(p.passed for p in plan_file.robots.values())
+        total = sum(len(p.items) for p in plan_file.robots.values())
+        print(f"ground: re-attaching with {plan_path}: {done}/{total} items behind the robots at the last save", flush=True)
+    else:
+        # schedule for the robots that are there only (a twin started with --robots N runs the first N)
+        scheduled = dataclasses.replace(scenario, robots=tuple(r for r in scenario.robots if r.id in robot_ids))
+        plan = plan_fleet(scheduled, args.algorithm, args.budget, args.seed)
+        for line in plan.describe(scheduled):
+            print("ground: " + line, flush=True)
+        plan_file = new_plan_file(plan_path, scenario.name, plan, robot_ids, {"algorithm": plan.algorithm, "seed": args.seed})
+        print(f"ground: plan written to {plan_path}", flush=True)
+    proxy = None
+    host, port = args.host, args.port
+    if args.netem:
+        from ground.netem import NetemProxy
+
+        impairment, seed = parse_netem(args.netem)
+        host, port = "127.0.0.1", 0  # the proxy takes --port; the ground sits behind it
+    with FleetLink(key, host=host, port=port) as link:
+        if args.netem:
+            proxy = NetemProxy(("127.0.0.1", link.port), impairment, seed, listen=(args.host, args.port))
+            print(f"ground: fault proxy on udp {args.host}:{args.port} ({args.netem}) -> 127.0.0.1:{link.port}", flush=True)
+        print(f"ground: listening on udp {args.host}:{args.port}; waiting for robots {robot_ids}", flush=True)
+        link.on_event = lambda rid, text: print(f"ground: robot {rid}: {text}", file=sys.stderr, flush=True) \
+            if text.startswith(("lost", "found", "discovered")) else None
+        try:
+            link.wait_for_robots(robot_ids, timeout_s=args.wait_s)
+            ok = operate(link, plan_file, args.timeout_s, reassign_after_s=args.reassign_after_s,
+                         view=FleetView(link, robot_ids, {}, scenario))
+        except KeyboardInterrupt:
+            print("ground: interrupted; the plan is kept in " + str(plan_path), file=sys.stderr)
+            return 130
+        finally:
+            if proxy is not None:
+                proxy.close()
+    print("ground: every mission finished" if ok else "ground: timed out before every mission finished", flush=True)
     return 0 if ok else 1

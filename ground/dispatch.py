@@ -14,7 +14,7 @@ from ground.scheduling.algorithms import ALGORITHMS, DEFAULT_BUDGET, DEFAULT_POP
 from ground.scheduling.decoder import OBJECTIVES, Schedule, schedule_of
 from ground.scheduling.energy import EnergyModel
 from ground.scheduling.instance import Instance
-from ground.scheduling.missions import mission_items
+from ground.scheduling.missions import mission_items_tagged
 from ground.scheduling.mopfoa import initial_population
 from ground.scheduling.problem import Evaluator
 from ground.scheduling.recharge import RechargePolicy
@@ -28,6 +28,7 @@ class FleetPlan:
     chosen: int
     schedule: Schedule
     items: dict[int, list[MissionItem]]  # robot id -> mission
+    tags: dict[int, list[str | None]]  # robot id -> the task each item serves (None: a charging stop)
     evaluations: int
     time_s: float
 
@@ -53,4 +54,6 @@ def plan_fleet(scenario: Scenario, algorithm: str = "mopfoa", budget: int = DEFA
     F, X = (result.F[feasible], result.X[feasible]) if feasible.any() else (result.F, result.X)
     chosen = by_weights(F, weights) if weights else knee(F)
     schedule = schedule_of(inst, X[chosen], policy)
-    return FleetPlan(algorithm, F, int(chosen), schedule, mission_items(inst, schedule), result.n_eval, result.time_s)
+    tagged = mission_items_tagged(inst, schedule)
+    return FleetPlan(algorithm, F, int(chosen), schedule, {rid: items for rid, (items, _) in tagged.items()},
+                     {rid: tags for rid, (_, tags) in tagged.items()}, result.n_eval, result.time_s)

@@ -95,7 +95,10 @@ class RobotStatus:
     mission_seq: int = 0
     mission_total: int = 0
     mission_state: int = 0
-    items_reached: set = field(default_factory=set)
+    mission_current_s: float = -math.inf  # wall clock of the last MISSION_CURRENT
+    found_s: float = -math.inf  # wall clock when it was discovered or found again
+    lost_since_s: float | None = None  # wall clock when it was marked lost
+    items_reached: set = field(default_factory=set)  # a hint only: MISSION_ITEM_REACHED is sent once and may be lost
     statustexts: list = field(default_factory=list)  # (wall s, severity, text)
     text_chunks: dict = field(default_factory=dict, repr=False)
     heartbeats: int = 0
@@ -105,9 +108,20 @@ class RobotStatus:
     last_relay_ms: int = -(10**12)  # robot time of the last relayed position
     inbox: "queue.Queue" = field(default_factory=queue.Queue, repr=False)
 
-    def mission_done(self, items: int) -> bool:
-        """Every one of a mission's ``items`` reported reached and ``MISSION_CURRENT`` on the last one."""
-        return len(self.items_reached) >= items and self.mission_seq == items - 1
+    def mission_done(self, items: int, mission_id: int | None = None) -> bool:
+        """The robot's ``MISSION_CURRENT`` (streamed, so a lost packet is made good by the next one) says its
+        mission of ``items`` items, with ``mission_id`` if given, is complete."""
+        return (self.mission_total == items and self.mission_state == mavlink.MISSION_STATE_COMPLETE
+                and (mission_id is None or self.mission_id == mission_id))
+
+    def items_passed(self, mission_id: int) -> int | None:
+        """How many of mission ``mission_id``'s items are behind the robot (done or given up), from its
+        ``MISSION_CURRENT``; None when that names another mission (or none)."""
+        if self.mission_id != mission_id or self.mission_state == mavlink.MISSION_STATE_NO_MISSION:
+            return None
+        if self.mission_state == mavlink.MISSION_STATE_COMPLETE:
+            return self.mission_total
+        return self.mission_seq
 
 
 @dataclass
@@ -199,6 +213,7 @@ class FleetLink:
         for status in list(self.robots.values()):
             if not status.lost and now - status.last_seen_s > self.lost_after_s:
                 status.lost = True
+                status.lost_since_s = status.last_seen_s
                 self.stats.lost_events += 1
                 self.on_event(status.system_id, f"lost: no heartbeat for {self.lost_after_s:g} s")
 
@@ -212,7 +227,7 @@ class FleetLink:
             if status is None:
                 if kind != "HEARTBEAT":
                     return  # robots are discovered from their heartbeats
-                status = self.robots[source] = RobotStatus(source, address, now)
+                status = self.robots[source] = RobotStatus(source, address, now, found_s=now)
                 self.on_event(source, f"discovered at {address[0]}:{address[1]}")
             status.messages += 1
             status.address = address
@@ -225,8 +240,11 @@ class FleetLink:
             status.heartbeats += 1
             if status.lost:
                 status.lost = False
+                status.found_s = now
                 self.stats.found_events += 1
-                self.on_event(source, "found again")
+                away = now - (status.lost_since_s if status.lost_since_s is not None else now)
+                status.lost_since_s = None
+                self.on_event(source, f"found again after {away:.1f} s")
             try:
                 status.mode = AgentMode(message.custom_mode)
             except ValueError:
@@ -251,6 +269,7 @@ class FleetLink:
         elif kind == "MISSION_CURRENT":
             status.mission_seq, status.mission_total = message.seq, message.total
             status.mission_state, status.mission_id = message.mission_state, getattr(message, "mission_id", 0)
+            status.mission_current_s = now
         elif kind == "MISSION_ITEM_REACHED":
             status.items_reached.add(message.seq)
         elif kind == "STATUSTEXT":

@@ -11,7 +11,7 @@ Twin -> agent, one datagram per control tick (so a tick arrives whole or not at 
 | 8 x ``DISTANCE_SENSOR`` | IR ps0..ps7, ``id`` = index, infrared, custom orientation with the sensor's quaternion in body FRD; cm; ``max_distance + 1`` = nothing in range |
 | ``BATTERY_STATUS`` | voltage, current, consumed energy, remaining %, ``charge_state`` (CHARGING on a pad) |
 | ``DATA_TRANSMISSION_HANDSHAKE`` + ``ENCAPSULATED_DATA`` | on camera ticks: one JPEG, 253-byte packets numbered from 0 |
-| ``COMMAND_ACK`` | answers to the agent's commands since the last tick |
+| ``COMMAND_ACK`` | answers to the agent's commands since the last tick; a gripper ACK's ``result_param2`` says what the gripper holds afterwards (1 nothing, 2 an item, 0 unknown), so an agent that restarted mid-task can reconcile its idea of the load with the robot's |
 
 Agent -> twin: ``HIL_ACTUATOR_CONTROLS`` echoing the tick's ``time_usec``, with
 ``controls[0]``/``controls[1]`` = left/right wheel speed normalised to [-1, 1] of the motor
@@ -42,6 +42,8 @@ IMAGE_PACKET_BYTES = 253
 IR_MAX_CM = int(round(EPUCK.ir_range_m * 100))
 IR_FOV_RAD = math.radians(15.0)
 _NAN_COV = [math.nan] + [0.0] * 20
+GRIPPER_EMPTY = 1  # COMMAND_ACK.result_param2 of a gripper command: holding nothing afterwards
+GRIPPER_HOLDING = 2  # ... holding an item afterwards
 
 
 @dataclass(frozen=True)
@@ -72,6 +74,7 @@ class SensorFrame:
     jpeg: bytes | None = None
     image_size: tuple[int, int] | None = None  # (width, height)
     acks: tuple[tuple[int, int], ...] = ()  # (command, MAV_RESULT)
+    gripper_holding: bool | None = None  # from a gripper ACK this tick: does the robot hold something now
 
 
 @dataclass(frozen=True)
@@ -94,6 +97,7 @@ class TickSensors:
     jpeg: bytes | None = None
     image_size: tuple[int, int] | None = None
     acks: tuple[tuple[int, int], ...] = ()
+    gripper_holding: bool | None = None  # after this tick's gripper command, if there was one
 
 
 def encode_tick(codec: MavCodec, s: TickSensors) -> bytes:
@@ -135,7 +139,10 @@ def encode_tick(codec: MavCodec, s: TickSensors) -> bytes:
                 seq, list(chunk.ljust(IMAGE_PACKET_BYTES, b"\0")),
             )))
     for command, result in s.acks:
-        parts.append(codec.pack(mavlink.MAVLink_command_ack_message(command, result, 0, 0, codec.system_id, AGENT_COMPONENT)))
+        param2 = 0
+        if command == mavlink.MAV_CMD_DO_GRIPPER and s.gripper_holding is not None:
+            param2 = GRIPPER_HOLDING if s.gripper_holding else GRIPPER_EMPTY
+        parts.append(codec.pack(mavlink.MAVLink_command_ack_message(command, result, 0, param2, codec.system_id, AGENT_COMPONENT)))
     return b"".join(parts)
 
 
@@ -147,6 +154,7 @@ def decode_tick(messages: list[Message]) -> SensorFrame | None:
     handshake = None
     packets: dict[int, bytes] = {}
     acks = []
+    holding = None
     for m in messages:
         kind = m.get_type()
         if kind == "ODOMETRY":
@@ -161,6 +169,8 @@ def decode_tick(messages: list[Message]) -> SensorFrame | None:
             packets[m.seqnr] = bytes(m.data)
         elif kind == "COMMAND_ACK":
             acks.append((m.command, m.result))
+            if m.command == mavlink.MAV_CMD_DO_GRIPPER and m.result_param2 in (GRIPPER_EMPTY, GRIPPER_HOLDING):
+                holding = m.result_param2 == GRIPPER_HOLDING
     if odometry is None:
         return None
     jpeg = None
@@ -177,7 +187,7 @@ def decode_tick(messages: list[Message]) -> SensorFrame | None:
     else:
         reading = BatteryReading(math.nan, math.nan, math.nan, math.nan, 0)
     return SensorFrame(odometry.time_usec, x, y, yaw, odometry.vx, -odometry.yawspeed, tuple(ir), reading,
-                       jpeg, size, tuple(acks))
+                       jpeg, size, tuple(acks), holding)
 
 
 def actuator_message(time_usec: int, left_radps: float, right_radps: float) -> Message:
@@ -225,6 +235,7 @@ class BridgeClient:
         self._last_time_usec: int | None = None
         self._last_answer: bytes | None = None
         self._answered_time_usec: int | None = None
+        self.last_heard_s = -math.inf  # wall clock of the last datagram from the twin (a repeated tick counts)
         self._closed = False
         self.heartbeat()
 
@@ -241,6 +252,7 @@ class BridgeClient:
                 self.heartbeat()
             newest = None
             for data, _ in self.endpoint.recv_all():
+                self.last_heard_s = time.monotonic()
                 frame = decode_tick(self.codec.parse(data))
                 if frame is None:
                     continue

@@ -38,6 +38,7 @@ class AgentMode(enum.IntEnum):
     RESUMING = 8  # back to the mission after charging or an avoidance
     FAILSAFE_HOLD = 9  # link loss or an emergency stop
     DEPLETED = 10  # battery flat: nothing moves
+    BRIDGE_LOST = 11  # no tick from the robot (the twin or its driver) for a second: wheels unknown, mission kept
 
     @property
     def label(self) -> str:
@@ -63,7 +64,7 @@ def system_status(mode: AgentMode) -> int:
         return mavlink.MAV_STATE_BOOT
     if mode == AgentMode.DEPLETED:
         return mavlink.MAV_STATE_EMERGENCY
-    if mode == AgentMode.FAILSAFE_HOLD:
+    if mode in (AgentMode.FAILSAFE_HOLD, AgentMode.BRIDGE_LOST):
         return mavlink.MAV_STATE_CRITICAL
     if mode in MISSION_MODES:
         return mavlink.MAV_STATE_ACTIVE

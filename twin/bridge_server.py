@@ -109,7 +109,7 @@ class LockstepBridge:
         return TickSensors(
             world.time_usec, t.x_m, t.y_m, t.yaw_rad, t.vx_mps, t.vy_mps, t.yaw_rate_radps, tuple(ir[rid]),
             voltage, t.power_w / voltage if voltage > 0 else 0.0, t.soc_frac, t.energy_used_j,
-            world.charge_state(rid, t), jpeg, size, acks,
+            world.charge_state(rid, t), jpeg, size, acks, world.robots[rid].holding is not None,
         )
 
     def send_tick(self) -> None:
@@ -211,7 +211,9 @@ class LockstepBridge:
                 self._pace(free_run=False)
                 break
             if now - last_send >= cfg.resend_interval_s:
-                for link in waiting:
+                # to every robot, not only those we wait for: a robot that answered sees the twin is alive
+                # while lockstep waits for another one (it answers a repeated tick with its answer again)
+                for link in self.links.values():
                     if link.address is not None and link.robot_id in self._last_sent:
                         link.endpoint.send(self._last_sent[link.robot_id], link.address)
                 last_send = now

@@ -18,16 +18,24 @@ from ground.scheduling.instance import Instance
 
 
 def mission_items(inst: Instance, schedule: Schedule) -> dict[int, list[MissionItem]]:
-    out: dict[int, list[MissionItem]] = {}
+    return {rid: items for rid, (items, _) in mission_items_tagged(inst, schedule).items()}
+
+
+def mission_items_tagged(inst: Instance, schedule: Schedule) -> dict[int, tuple[list[MissionItem], list[str | None]]]:
+    """Each robot's mission and, item by item, the id of the task it serves (None: a charging stop), so
+    that the ground can tell which tasks are left when a mission stops half way."""
+    out: dict[int, tuple[list[MissionItem], list[str | None]]] = {}
     for plan in schedule.plans:
         robot_id = inst.scenario.robots[plan.robot].id
         items: list[MissionItem] = []
+        tags: list[str | None] = []
         for stop in plan.stops:
             x, y = (float(v) for v in inst.node_xy_m[stop.node])
             if stop.kind == "charge":
                 # the target is rounded up to 0.1 %, so the robot never stops short of the plan
                 target_pct = min(math.ceil(1000.0 * stop.target_soc_frac - 1e-9) / 10.0, 100.0)
                 items.append(dock_and_charge(int(stop.charger), target_pct))
+                tags.append(None)
                 continue
             task = inst.scenario.tasks[stop.task]
             if stop.kind == "task":
@@ -37,5 +45,6 @@ def mission_items(inst: Instance, schedule: Schedule) -> dict[int, list[MissionI
             else:  # drop
                 items.append(waypoint(x, y, hold_s=float(inst.task_release_s[stop.task])))
                 items.append(gripper(grab=False))
-        out[robot_id] = items
+            tags += [task.id] * (len(items) - len(tags))
+        out[robot_id] = (items, tags)
     return out
