@@ -23,6 +23,7 @@ import sys
 from pathlib import Path
 
 from ground.replay_read import Recording, ReplayError, read_recordings, salvage_note
+from models import cli_args
 
 EPILOG = """examples (the twin writes OUT/truth.mcap; an agent writes --log, default runs/agent-ID-TIME.mcap):
   python -m ground replay info runs/demo/twin/truth.mcap
@@ -152,7 +153,7 @@ def _stream(args) -> int:
     from ground.replay_stream import load_key, parse_rate, stream_telemetry
 
     rate = parse_rate(args.rate)
-    key = load_key(args.key)
+    key = load_key(args.key, allow_open=args.allow_open_key)
     recordings = read_recordings(args.files)
     _salvage_report(recordings)
     result = stream_telemetry(recordings, args.to, rate, key=key, progress=not args.quiet)
@@ -226,12 +227,14 @@ def build_parser() -> argparse.ArgumentParser:
                                    "id, so a GCS (QGroundControl, MAVProxy, the ground station) can watch a past run. "
                                    "Received messages (/mavlink/rx/*) are not re-sent.")
     files(p)
-    p.add_argument("--to", default="udpout:127.0.0.1:14550",
+    p.add_argument("--to", type=cli_args.udp_url, default="udpout:127.0.0.1:14550",
                    help="where the GCS listens: udpout:HOST:PORT or udp://HOST:PORT (default: udpout:127.0.0.1:14550)")
     p.add_argument("--rate", default="1x", help="replay speed: 1x (real time), 10x, any number, or max (as fast as "
                                                 "possible) (default: 1x)")
-    p.add_argument("--key", metavar="FILE", help="sign with this MAVLink 2 key file (python -m ground keygen); "
-                                                 "default unsigned, with a warning")
+    p.add_argument("--key", metavar="FILE", type=cli_args.existing_file,
+                   help="sign with this MAVLink 2 key file (python -m ground keygen); default unsigned, with a warning")
+    p.add_argument("--allow-open-key", action="store_true",
+                   help="accept a key file that group or others may read (refused by default: `chmod 600` it)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(run=_stream)
 

@@ -25,6 +25,8 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+from models import cli_args
+
 
 @dataclass
 class Impairment:
@@ -187,23 +189,33 @@ class NetemProxy:
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="python -m ground netem",
                                      description="A seeded fault-injecting UDP proxy between MAVLink peers.")
-    parser.add_argument("--listen", type=int, required=True, help="UDP port clients (agents) send to")
-    parser.add_argument("--to", required=True, help="HOST:PORT of the server (e.g. the ground's 127.0.0.1:14550)")
+    parser.add_argument("--listen", type=cli_args.port_or_zero, required=True,
+                        help="UDP port on 127.0.0.1 clients (agents) send to; 0 lets the OS choose (printed at start)")
+    parser.add_argument("--to", type=cli_args.host_port, required=True,
+                        help="HOST:PORT of the server (e.g. the ground's 127.0.0.1:14550); the host must resolve")
     for name, text in [("drop", "loss probability"), ("duplicate", "duplication probability"),
                        ("reorder", "probability of holding a datagram behind the next"),
                        ("corrupt", "probability of flipping one byte"),
                        ("burst-enter", "probability of entering a loss burst"),
                        ("burst-exit", "probability of leaving a loss burst")]:
-        parser.add_argument(f"--{name}", type=float, default=0.5 if name == "burst-exit" else 0.0, help=text)
-    parser.add_argument("--delay-ms", type=float, default=0.0, help="extra latency [ms]")
-    parser.add_argument("--jitter-ms", type=float, default=0.0, help="uniform jitter on the latency [ms]")
+        parser.add_argument(f"--{name}", type=cli_args.fraction, default=0.5 if name == "burst-exit" else 0.0,
+                            help=f"{text}, 0..1")
+    parser.add_argument("--delay-ms", type=cli_args.non_negative_float, default=0.0, help="extra latency [ms]")
+    parser.add_argument("--jitter-ms", type=cli_args.non_negative_float, default=0.0,
+                        help="uniform jitter on the latency [ms]")
     parser.add_argument("--seed", type=int, default=0, help="seed of every random draw (default: %(default)s)")
-    parser.add_argument("--report-s", type=float, default=5.0, help="print counters this often [s]")
+    parser.add_argument("--report-s", type=cli_args.positive_float, default=5.0, help="print counters this often [s]")
     args = parser.parse_args(argv)
-    host, _, port = args.to.rpartition(":")
+    host, port = args.to  # resolved at parse time: a name that does not resolve is an error, not a silent drop
     impairment = Impairment(args.drop, args.duplicate, args.reorder, args.delay_ms, args.jitter_ms, args.corrupt,
                             args.burst_enter, args.burst_exit)
-    with NetemProxy((host, int(port)), impairment, args.seed, ("127.0.0.1", args.listen)) as proxy:
+    try:
+        proxy = NetemProxy((host, port), impairment, args.seed, ("127.0.0.1", args.listen))
+    except OSError as error:
+        print(f"error: --listen {args.listen}: cannot bind 127.0.0.1:{args.listen}: {error.strerror or error}",
+              file=sys.stderr)
+        return 2
+    with proxy:
         print(f"netem: 127.0.0.1:{proxy.port} -> {host}:{port} {impairment}", flush=True)
         try:
             while True:

@@ -148,11 +148,12 @@ def stream_telemetry(recordings: list[Recording], to_url: str, rate: float, key:
     return result
 
 
-def load_key(path: str | None) -> "SigningKey | None":
+def load_key(path: str | Path | None, allow_open: bool = False) -> "SigningKey | None":
+    """The key to sign with (one open to group or others only with ``allow_open``), or None with a warning."""
     if not path:
         print("warning: no --key: the telemetry is re-sent UNSIGNED; a GCS that requires signing will drop it",
               file=sys.stderr)
         return None
     from models.signing import SigningKey
 
-    return SigningKey.load(Path(path))
+    return SigningKey.load(Path(path), allow_open_permissions=allow_open)

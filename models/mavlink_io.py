@@ -20,7 +20,8 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as mavlink
 
 from models.errors import ConfigError
-from models.signing import SecureMAVLink, SigningKey, TimestampStore, enable_signing, now_units, state_path_for
+from models.signing import (SecureMAVLink, SigningKey, StreamStore, TimestampStore, enable_signing, now_units,
+                            state_path_for, streams_path_for)
 
 
 Message = mavlink.MAVLink_message
@@ -81,6 +82,8 @@ class MavCodec:
     With a ``key`` every packet sent is signed and every packet received must carry a
     valid signature with a fresh timestamp (``models.signing``); without one the codec
     neither signs nor checks (the bridge, which never leaves the robot, runs that way).
+    A keyed codec keeps, beside the key file, its own last timestamp and those of the
+    streams it received, so neither a restart of it nor of its peers lets a replay in.
     """
 
     def __init__(self, system_id: int, component_id: int, key: SigningKey | None = None, link_id: int = 0) -> None:
@@ -92,7 +95,8 @@ class MavCodec:
         self.signed = key is not None
         self._store = TimestampStore(state_path_for(key, system_id, component_id) if key else None)
         if key is not None:
-            enable_signing(self._mav, key, link_id, self._store)
+            streams = StreamStore(streams_path_for(key, system_id, component_id))
+            enable_signing(self._mav, key, link_id, self._store, streams)
 
     @property
     def signing_stats(self):
@@ -103,13 +107,15 @@ class MavCodec:
             self._mav.signing.timestamp = max(self._mav.signing.timestamp, now_units())
             data = message.pack(self._mav)
             self._store.save(self._mav.signing.timestamp)
+            self._mav.persist_streams()
             return data
         return message.pack(self._mav)
 
     def close(self) -> None:
-        """Persist the signing timestamp (safe to call twice)."""
+        """Persist the signing timestamp and the incoming streams' (safe to call twice)."""
         if self.signed:
             self._store.save(self._mav.signing.timestamp, force=True)
+            self._mav.persist_streams(force=True)
 
     def parse(self, data: bytes) -> list[Message]:
         """All complete, CRC-valid messages in ``data`` (bad ones are counted, not returned)."""

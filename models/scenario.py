@@ -738,11 +738,23 @@ def load_scenario(spec: str | Path) -> Scenario:
         raw_text = path.read_text(encoding="utf-8")
     except OSError as error:
         raise ScenarioError(str(path), "", f"cannot read: {error.strerror or error}") from None
+    except UnicodeDecodeError as error:
+        line = path.read_bytes()[:error.start].count(b"\n") + 1
+        raise ScenarioError(str(path), f"line {line}", f"not UTF-8 text (byte 0x{error.object[error.start]:02x} at "
+                                                       f"offset {error.start}); save the file as UTF-8") from None
     try:
         document = yaml.safe_load(raw_text)
     except yaml.YAMLError as error:
         mark = getattr(error, "problem_mark", None)
         where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         raise ScenarioError(str(path), where, f"not valid YAML: {getattr(error, 'problem', error)}") from None
+    except (RecursionError, MemoryError):
+        # PyYAML's composer recurses once per nesting level; a scenario is a few levels deep
+        raise ScenarioError(str(path), "", "not a scenario: the YAML is nested too deeply to read") from None
+    if document is None:
+        raise ScenarioError(str(path), "", "the file is empty; expected a scenario mapping (name, arena, robots, ...)")
+    if not isinstance(document, dict):
+        raise ScenarioError(str(path), "", f"expected a scenario mapping (name, arena, robots, ...), "
+                                           f"got a YAML {type(document).__name__}")
     return load_document(document, str(path))
 

@@ -14,25 +14,26 @@ import sys
 import time
 from pathlib import Path
 
-from models.errors import EpuckFleetError
+from models import cli_args
+from models.errors import ConfigError, EpuckFleetError
 
 
 def _world_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", default="warehouse",
                         help="scenario file, shipped name (greenhouse, warehouse) or random:SEED[:ROBOTS] (default: %(default)s)")
-    parser.add_argument("--robots", type=int, default=None, help="use only the scenario's first N robots (default: all)")
+    parser.add_argument("--robots", type=cli_args.positive_int, default=None, help="use only the scenario's first N robots (default: all)")
     parser.add_argument("--seed", type=int, default=0, help="seed of every random draw in the twin: IR noise, people (default: %(default)s)")
-    parser.add_argument("--physics-hz", type=int, default=240, help="physics rate [Hz] (default: %(default)s)")
-    parser.add_argument("--control-hz", type=int, default=20,
+    parser.add_argument("--physics-hz", type=cli_args.positive_int, default=240, help="physics rate [Hz] (default: %(default)s)")
+    parser.add_argument("--control-hz", type=cli_args.positive_int, default=20,
                         help="control rate [Hz]; must divide the physics rate (default: %(default)s)")
-    parser.add_argument("--camera-hz", type=float, default=5.0,
+    parser.add_argument("--camera-hz", type=cli_args.non_negative_float, default=5.0,
                         help="camera rate [Hz]; must divide the control rate; 0 turns cameras off (default: %(default)s)")
     parser.add_argument("--camera-size", default="52x39", help="camera frame WxH in pixels, at most 64x64 (default: %(default)s)")
-    parser.add_argument("--duration-s", type=float, default=None, help="stop after this much simulated time [s]")
-    parser.add_argument("--speed", type=float, default=0.0,
+    parser.add_argument("--duration-s", type=cli_args.non_negative_float, default=None, help="stop after this much simulated time [s]")
+    parser.add_argument("--speed", type=cli_args.non_negative_float, default=0.0,
                         help="0 = as fast as possible, 1 = real time, X = X times real time (default: %(default)s)")
     parser.add_argument("--gui", action="store_true", help="open pybullet's GUI window (needs a display)")
-    parser.add_argument("--out", type=Path, default=None,
+    parser.add_argument("--out", type=cli_args.output_dir, default=None,
                         help="folder for truth.mcap and report.json (default: runs/twin-SCENARIO-TIME)")
 
 
@@ -75,6 +76,9 @@ def cmd_serve(args) -> int:
     from twin.world import World
 
     scenario, config, out = _build(args)
+    if args.bridge_port and args.bridge_port + len(scenario.robots) - 1 > 65535:
+        raise ConfigError(f"--bridge-port {args.bridge_port}: robot k listens on BRIDGE_PORT + k, and "
+                          f"{len(scenario.robots)} robots would pass port 65535")
     out.mkdir(parents=True, exist_ok=True)
     bridge_config = BridgeConfig(host=args.host, base_port=args.bridge_port, link_timeout_s=args.link_timeout_s,
                                  speed=args.speed, wait_for_all=args.wait_for_agents)
@@ -133,6 +137,7 @@ def cmd_scenario(args) -> int:
             print("  " + "".join(marks.get((row, col), "#" if grid.occupied[row, col] else ".")
                                  for col in range(grid.shape[1])))
     if args.dump:
+        args.dump.parent.mkdir(parents=True, exist_ok=True)
         args.dump.write_text(yaml.safe_dump(scenario.document, sort_keys=False))
         print(f"  written to {args.dump}")
     return 0
@@ -154,11 +159,11 @@ def main(argv: list[str] | None = None) -> int:
                            description="Serve the bridge: robot k (0-based, file order) on UDP port BRIDGE_PORT + k. "
                                        "Free-runs at real time until an agent answers, then steps in lockstep.")
     _world_options(serve)
-    serve.add_argument("--host", default="127.0.0.1", help="address to bind (default: %(default)s)")
-    serve.add_argument("--bridge-port", type=int, default=4560,
+    serve.add_argument("--host", type=cli_args.bind_host, default="127.0.0.1", help="address to bind (default: %(default)s)")
+    serve.add_argument("--bridge-port", type=cli_args.port_or_zero, default=4560,
                        help="base UDP port; 0 lets the OS choose each port (default: %(default)s)")
-    serve.add_argument("--ports-file", type=Path, help="write {robot id: port} as JSON here once bound")
-    serve.add_argument("--link-timeout-s", type=float, default=2.0,
+    serve.add_argument("--ports-file", type=cli_args.output_file, help="write {robot id: port} as JSON here once bound")
+    serve.add_argument("--link-timeout-s", type=cli_args.positive_float, default=2.0,
                        help="wall-clock silence after which a robot is declared disconnected (default: %(default)s)")
     serve.add_argument("--wait-for-agents", action="store_true",
                        help="hold the clock at zero until every robot's agent has answered (reproducible runs)")
@@ -168,7 +173,7 @@ def main(argv: list[str] | None = None) -> int:
     scen = sub.add_parser("scenario", help="validate and describe a scenario", description="Validate a scenario and describe it.")
     scen.add_argument("scenario", help="file, shipped name or random:SEED[:ROBOTS]")
     scen.add_argument("--show", action="store_true", help="print the occupancy grid (C charger, T task, digits robots)")
-    scen.add_argument("--dump", type=Path, help="write the scenario as YAML (e.g. to save a generated one)")
+    scen.add_argument("--dump", type=cli_args.output_file, help="write the scenario as YAML (e.g. to save a generated one)")
     scen.set_defaults(func=cmd_scenario)
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["drive"]:
