@@ -27,6 +27,7 @@ BENCH_SUITES: dict[str, tuple[str, str]] = {
     "link": ("ground.bench_link:run", "fleet link: 32 agents' telemetry loss, ground CPU, 100-item upload latency clean and at 20 % loss"),
     "planning": ("ground.bench_planning:run", "learned planners: PDQN vs DQN steps, generalisation, paper-2 models, ONNX latency"),
     "coop-perception": ("ground.bench_coop:run", "MADDPG vs independent DDPG (reach, collisions), ViT vs CNN (F1, range over IR), ViT latency"),
+    "chaos": ("ground.bench_chaos:run", "faults in real fleet runs (agent, ground, twin killed; lossy link; replay; soak), judged by the twin"),
     "schedule": ("ground.scheduling.bench:run", "MOPFOA vs NSGA-II, MOEA/D, OOA, HBO, heuristics: hypervolume, IGD+, time"),
 }
 

@@ -45,40 +45,74 @@ class FleetProcesses:
     speed: float = 0.0
     agent_args: dict[int, list[str]] = field(default_factory=dict)
     twin_args: list[str] = field(default_factory=list)
+    bridge_port: int = 0  # base bridge port; 0 = OS-chosen (a twin restarted on fixed ports needs one)
     twin: subprocess.Popen | None = None
+    agent_commands: dict[int, list[str]] = field(default_factory=dict)
+    twin_out: str = "twin"
     agents: dict[int, subprocess.Popen] = field(default_factory=dict)
     _logs: list = field(default_factory=list)
 
     def _env(self) -> dict:
         return dict(os.environ, PYTHONPATH=str(ROOT))
 
-    def _log(self, name: str):
-        handle = open(self.out_dir / name, "w")
+    def _log(self, name: str, mode: str = "w"):
+        handle = open(self.out_dir / name, mode)
         self._logs.append(handle)
         return handle
 
-    def start(self, timeout_s: float = 60.0) -> None:
-        self.out_dir.mkdir(parents=True, exist_ok=True)
-        ports = self.out_dir / "bridge-ports.json"
+    def _start_twin(self, out_name: str, wait_for_agents: bool, timeout_s: float) -> dict:
+        ports = self.out_dir / f"{out_name}-ports.json"
         ports.unlink(missing_ok=True)
+        self.twin_out = out_name
         self.twin = subprocess.Popen(
-            [sys.executable, "-m", "twin", "serve", "--scenario", self.scenario, "--bridge-port", "0",
-             "--ports-file", str(ports), "--wait-for-agents", "--out", str(self.out_dir / "twin"),
-             "--speed", str(self.speed), "--link-timeout-s", "10", *self.twin_args],
-            cwd=ROOT, env=self._env(), stdout=subprocess.DEVNULL, stderr=self._log("twin.log"),
+            [sys.executable, "-m", "twin", "serve", "--scenario", self.scenario, "--bridge-port", str(self.bridge_port),
+             "--ports-file", str(ports), *(["--wait-for-agents"] if wait_for_agents else []),
+             "--out", str(self.out_dir / out_name), "--speed", str(self.speed), "--link-timeout-s", "10", *self.twin_args],
+            cwd=ROOT, env=self._env(), stdout=subprocess.DEVNULL, stderr=self._log(f"{out_name}.log"),
             preexec_fn=_die_with_parent)
         deadline = time.monotonic() + timeout_s
         while not ports.exists():
             if self.twin.poll() is not None or time.monotonic() > deadline:
-                raise ProcessError(f"the twin did not start: see {self.out_dir / 'twin.log'}")
+                raise ProcessError(f"the twin did not start: see {self.out_dir / f'{out_name}.log'}")
             time.sleep(0.05)
-        port_map = json.loads(ports.read_text())
+        return json.loads(ports.read_text())
+
+    def restart_twin(self, out_name: str = "twin-2", timeout_s: float = 60.0) -> None:
+        """``kill -9`` the twin and start a new one on the same bridge ports (needs ``bridge_port``); its
+        truth goes to ``out_name`` so the first twin's is kept. The new world starts from the scenario."""
+        if not self.bridge_port:
+            raise ProcessError("a twin restart needs fixed bridge ports (bridge_port)")
+        self.kill_twin()
+        self._start_twin(out_name, False, timeout_s)
+
+    def kill_twin(self) -> None:
+        if self.twin is not None and self.twin.poll() is None:
+            self.twin.kill()
+            self.twin.wait(timeout=10)
+
+    def kill_agent(self, robot_id: int) -> None:
+        """``kill -9`` one agent: no clean-up, its log is left as the crash left it."""
+        proc = self.agents[robot_id]
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+
+    def start_agent(self, robot_id: int) -> None:
+        """Start (again) robot ``robot_id``'s agent with its command: the same log and state paths."""
+        self.agents[robot_id] = subprocess.Popen(self.agent_commands[robot_id], cwd=ROOT, env=self._env(),
+                                                 stdout=subprocess.DEVNULL, stderr=self._log(f"agent-{robot_id}.log", "a"),
+                                                 preexec_fn=_die_with_parent)
+
+    def start(self, timeout_s: float = 60.0) -> None:
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        port_map = self._start_twin("twin", True, timeout_s)
         for rid in self.robot_ids:
             command = [sys.executable, "-m", "agent", "--id", str(rid), "--scenario", self.scenario,
                        "--bridge", f"udpout:127.0.0.1:{port_map[str(rid)]}", "--gcs", f"udpout:127.0.0.1:{self.gcs_port}",
                        "--log", str(self.out_dir / f"agent-{rid}.mcap"), "--stats", str(self.out_dir / f"agent-{rid}.json")]
             command += ["--key", str(self.key_path)] if self.key_path else ["--insecure"]
             command += self.agent_args.get(rid, [])
+            self.agent_commands[rid] = command
             self.agents[rid] = subprocess.Popen(command, cwd=ROOT, env=self._env(), stdout=subprocess.DEVNULL,
                                                 stderr=self._log(f"agent-{rid}.log"), preexec_fn=_die_with_parent)
         pids = {"twin": self.twin.pid, **{f"agent-{rid}": proc.pid for rid, proc in self.agents.items()}}
@@ -87,7 +121,7 @@ class FleetProcesses:
     def check(self) -> None:
         """Raise if any child has died."""
         if self.twin is not None and self.twin.poll() is not None:
-            raise ProcessError(f"the twin exited with {self.twin.returncode}: see {self.out_dir / 'twin.log'}")
+            raise ProcessError(f"the twin exited with {self.twin.returncode}: see {self.out_dir / f'{self.twin_out}.log'}")
         for rid, proc in self.agents.items():
             if proc.poll() is not None:
                 raise ProcessError(f"agent {rid} exited with {proc.returncode}: see {self.out_dir / f'agent-{rid}.log'}")
@@ -110,7 +144,7 @@ class FleetProcesses:
                     self.twin.wait(timeout=30)
                 except subprocess.TimeoutExpired:
                     self.twin.kill()
-            path = self.out_dir / "twin" / "report.json"
+            path = self.out_dir / self.twin_out / "report.json"
             report = json.loads(path.read_text()) if path.exists() else None
         for handle in self._logs:
             handle.close()
