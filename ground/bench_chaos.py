@@ -183,11 +183,14 @@ def _in_process_run(fault: str, seed: int, out: Path, robots: int, tasks: int | 
             link.wait_for_robots(robot_ids, timeout_s=60)
             supervisor = FleetSupervisor(link, plan_file, say=lines.append)
             injected_s = None
+            restarted_seen = False  # the restarted agent's own (disarmed) heartbeat was heard
             deadline = time.monotonic() + RUN_WALL_LIMIT_S
             ok = False
             while time.monotonic() < deadline:
                 if injected_s is None or run.recovery_s is not None:
                     procs.check()
+                if injected_s is not None and fault == "agent_kill" and not link.status(victim).armed:
+                    restarted_seen = True
                 supervisor.step()
                 if supervisor.all_done():
                     ok = True
@@ -210,7 +213,7 @@ def _in_process_run(fault: str, seed: int, out: Path, robots: int, tasks: int | 
                 if injected_s is not None and run.recovery_s is None and time.monotonic() - injected_s > 1.5:
                     if fault == "agent_kill":
                         s = link.status(victim)
-                        back = (s.armed and s.mode in MISSION_MODES and not s.lost) or plan_file.robots[victim].remaining <= 0
+                        back = restarted_seen and s.armed and s.mode in MISSION_MODES and not s.lost
                     else:
                         back = all(link.status(r).mode != AgentMode.BRIDGE_LOST for r in robot_ids)
                     if back:
@@ -244,7 +247,8 @@ def _ground_kill_run(seed: int, out: Path, robots: int, tasks: int | None) -> Ru
     command = [sys.executable, "-m", "ground", "run", "--scenario", str(scenario_path), "--key", str(key_path),
                "--host", "127.0.0.1", "--port", str(port), "--robots", ",".join(map(str, robot_ids)),
                "--out", str(ground_out), "--timeout-s", str(RUN_WALL_LIMIT_S)]
-    procs = FleetProcesses(str(scenario_path), robot_ids, port, key_path, out, twin_args=["--seed", str(seed)])
+    procs = FleetProcesses(str(scenario_path), robot_ids, port, key_path, out, twin_args=["--seed", str(seed)],
+                           agent_args={rid: ["--join-when-armed"] for rid in robot_ids})
     ground = None
 
     def passed() -> int:
@@ -402,7 +406,7 @@ def run(quick: bool = False) -> dict:
         "clean_all_done_frac": round(statistics.fmean(r.exit_code == 0 for r in clean.values()), 4),
         "runs": [{k: (sorted(v) if isinstance(v, set) else v) for k, v in vars(r).items()} for r in rows],
     }
-    if not quick:
+    if not quick and SOAK_RUNS:
         figures.update(_soak(SOAK_RUNS))
     figures["meta"] = {"quick": quick, "seeds": list(seeds), "faults": list(faults), "robots": robots, "tasks": tasks,
                        "duration_s": round(time.monotonic() - started, 1),

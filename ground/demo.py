@@ -36,6 +36,7 @@ from pathlib import Path
 
 import yaml
 
+from models import cli_args
 from models.fleet import AgentMode
 from models.scenario import load_scenario
 from models.signing import SigningKey
@@ -361,12 +362,13 @@ def run(argv: list[str]) -> int:
                     "(plan.json): started again with the same --out, the ground re-attaches and carries on, re-planning "
                     "nothing that is done.")
     parser.add_argument("--scenario", required=True, help="the scenario the twin and agents run (shipped name or file)")
-    parser.add_argument("--key", help="signing key file shared with the agents (from `python -m ground keygen`)")
+    parser.add_argument("--key", type=cli_args.existing_file,
+                        help="signing key file shared with the agents (from `python -m ground keygen`)")
     parser.add_argument("--insecure", action="store_true", help="unsigned fleet link (prints a warning)")
     parser.add_argument("--allow-open-key", action="store_true",
                         help="accept a key file that others may read (refused otherwise: chmod 600 it)")
     parser.add_argument("--host", default="0.0.0.0", help="address to listen on (default: %(default)s)")
-    parser.add_argument("--port", type=int, default=14550, help="GCS UDP port the agents send to (default: %(default)s)")
+    parser.add_argument("--port", type=cli_args.port, default=14550, help="GCS UDP port the agents send to (default: %(default)s)")
     parser.add_argument("--robots", help="comma-separated robot ids to wait for (default: all in the scenario)")
     parser.add_argument("--algorithm", default="mopfoa", help="scheduler (default: %(default)s)")
     parser.add_argument("--budget", type=int, default=2000, help="scheduler evaluations (default: %(default)s)")
@@ -380,8 +382,6 @@ def run(argv: list[str]) -> int:
                         help="wall-clock seconds for the missions to finish (default: %(default)s)")
     _fault_options(parser)
     args = parser.parse_args(argv)
-    if not 1 <= args.port <= 65535:
-        parser.error(f"--port: {args.port} is not a UDP port (1..65535)")
     _check_netem(parser, args.netem)
     from ground.dispatch import plan_fleet
     from ground.fleet_supervisor import PlanFileError

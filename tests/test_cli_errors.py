@@ -41,6 +41,14 @@ BAD = {
     "replay-stream-open-key": (["ground", "replay", "stream", "{dir}/none.mcap", "--key", "{dir}/open.key"],
                                "chmod 600"),
     "keygen-into-folder": (["ground", "keygen", "{dir}"], "folder"),
+    "run-port": (["ground", "run", "--scenario", "warehouse", "--insecure", "--port", "99999"], "--port"),
+    "run-open-key": (["ground", "run", "--scenario", "warehouse", "--key", "{dir}/open.key", "--out", "{dir}/run"],
+                     "chmod 600"),
+    "run-missing-key": (["ground", "run", "--scenario", "warehouse", "--key", "{dir}/missing.key"], "missing.key"),
+    "run-netem": (["ground", "run", "--scenario", "warehouse", "--insecure", "--netem", "drop=2"], "--netem"),
+    "run-bad-plan": (["ground", "run", "--scenario", "warehouse", "--insecure", "--out", "{dir}/badplan"], "plan.json"),
+    "demo-netem": (["ground", "demo", "--netem", "loss=0.1"], "--netem"),
+    "demo-scenario": (["ground", "demo", "--scenario", "{dir}/latin1.yaml", "--out", "{dir}/demo"], "latin1.yaml"),
 }
 
 
@@ -53,6 +61,8 @@ def files(tmp_path_factory) -> Path:
     (folder / "list.yaml").write_text("- 1\n- 2\n")
     SigningKey.generate().save(folder / "open.key")
     (folder / "open.key").chmod(0o644)
+    (folder / "badplan").mkdir()
+    (folder / "badplan" / "plan.json").write_text("{not json")
     return folder
 
 

@@ -103,3 +103,21 @@ def test_killing_an_agent_mid_demo_makes_the_demo_exit_non_zero_naming_it(tmp_pa
         except ProcessLookupError:
             alive = False
         assert not alive, name
+
+
+def test_a_demo_through_a_lossy_fleet_link_completes_with_exit_0(tmp_path):
+    # 20 % loss, duplicates and reordering between the ground and the agents: progress comes from the streamed
+    # MISSION_CURRENT, so a lost one-shot packet cannot hide completion; the twin's clock waits for the dispatch.
+    out = tmp_path / "run"
+    proc = _demo(out, "--robots", "2", "--tasks", "3", "--seed", "1", "--no-plots",
+                 "--netem", "drop=0.2,duplicate=0.05,reorder=0.05,seed=3")
+    stdout, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 0, stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["tasks_completed"] == summary["tasks_total"] == 3
+    assert summary["battery_depletions"] == 0
+    netem = json.loads((out / "netem.json").read_text())
+    assert netem["upstream"]["dropped"] > 0 and netem["downstream"]["dropped"] > 0
+    assert netem["downstream"]["duplicated"] > 0 and netem["downstream"]["reordered"] > 0
+    plan = json.loads((out / "plan.json").read_text())
+    assert all(r["passed"] == len(r["items"]) for r in plan["robots"].values())
