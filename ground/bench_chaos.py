@@ -20,7 +20,8 @@ MCAP logs; a chunk lost in a crash can only hide a redo, never invent one),
 ``chaos_replays_accepted`` (replayed packets the agent acted on), ``chaos_depletions``
 (the twin's, over faulted runs), ``chaos_recovery_s_p50`` / ``_max`` (wall seconds from
 the fault to recovery), ``lossy20_energy_over_clean`` (median over seeds of the twin's
-energy, lossy over clean), and a soak of consecutive 5-robot demos: ``soak_all_done_frac``,
+energy, lossy over clean) beside ``clean_repeat_energy_over_clean`` (the same clean run twice:
+fleet runs are not bit-reproducible yet, so this is the noise floor), and a soak of consecutive 5-robot demos: ``soak_all_done_frac``,
 ``soak_depletions``, ``soak_pad_handovers_max`` (the most pad hand-overs one agent made in
 one run). Goals: the first five 0, ``lossy20_energy_over_clean`` <= 1.2,
 ``soak_all_done_frac`` = 1.0. ``--quick``: seed 0, 2 robots, 3 tasks, the agent kill, the
@@ -376,15 +377,19 @@ def run(quick: bool = False) -> dict:
     started = time.monotonic()
     rows: list[Run] = []
     clean: dict[int, Run] = {}
+    repeat: dict[int, Run] = {}
     for seed in seeds:
         clean[seed] = _in_process_run("clean", seed, OUT_DIR / f"clean-{seed}", robots, tasks)
         rows.append(clean[seed])
+        # the same clean run again: fleet runs are not yet reproducible (timing decides when a message lands), so
+        # this is the noise floor every faulted figure has to be read against
+        repeat[seed] = _in_process_run("clean_repeat", seed, OUT_DIR / f"clean-repeat-{seed}", robots, tasks)
         for fault in faults:
             out = OUT_DIR / f"{fault}-{seed}"
             run_ = _ground_kill_run(seed, out, robots, tasks) if fault == "ground_kill" else \
                 _in_process_run(fault, seed, out, robots, tasks)
             rows.append(run_)
-        for r in rows[-len(faults) - 1:]:
+        for r in [repeat[seed]] + rows[-len(faults) - 1:]:
             print(f"bench chaos: seed {seed} {r.fault:<11} exit {r.exit_code} tasks {len(r.tasks_done)}/{r.tasks_total} "
                   f"depletions {r.depletions} redone {r.redone} recovery {r.recovery_s} s energy {r.energy_j:.0f} J"
                   f"{' error ' + r.error if r.error else ''}", flush=True)
@@ -404,7 +409,11 @@ def run(quick: bool = False) -> dict:
         "chaos_recovery_samples": len(recoveries),
         "lossy20_energy_over_clean": round(statistics.median(lossy), 3) if lossy else None,
         "clean_all_done_frac": round(statistics.fmean(r.exit_code == 0 for r in clean.values()), 4),
-        "runs": [{k: (sorted(v) if isinstance(v, set) else v) for k, v in vars(r).items()} for r in rows],
+        "clean_repeat_energy_over_clean": round(statistics.median(
+            repeat[s].energy_j / clean[s].energy_j for s in seeds if clean[s].energy_j > 0), 3),
+        "clean_repeat_tasks_differ": sum(len(clean[s].tasks_done ^ repeat[s].tasks_done) for s in seeds),
+        "runs": [{k: (sorted(v) if isinstance(v, set) else v) for k, v in vars(r).items()}
+                 for r in rows + list(repeat.values())],
     }
     if not quick and SOAK_RUNS:
         figures.update(_soak(SOAK_RUNS))
@@ -417,6 +426,7 @@ def run(quick: bool = False) -> dict:
     print(f"{'figure':<28} value")
     for name in ("chaos_tasks_lost", "chaos_items_redone", "chaos_false_failures", "chaos_replays_accepted",
                  "chaos_depletions", "chaos_recovery_s_p50", "chaos_recovery_s_max", "lossy20_energy_over_clean",
+                 "clean_repeat_energy_over_clean",
                  "soak_all_done_frac", "soak_depletions", "soak_pad_handovers_max"):
         if name in figures:
             print(f"{name:<28} {figures[name]}")

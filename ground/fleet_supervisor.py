@@ -179,14 +179,14 @@ class FleetSupervisor:
             self.plan.save()
 
     def _follow(self, rid: int, plan: RobotPlan, status) -> bool:
-        """Move ``passed`` up from the robot's MISSION_CURRENT of our mission."""
+        """Set ``passed`` from the robot's MISSION_CURRENT of our mission."""
         if plan.mission_id is None:
             return False
         passed = status.items_passed(plan.mission_id)
         if passed is None or status.mission_total != plan.uploaded:
             return False
         passed = min(plan.base + passed, len(plan.items))
-        if passed > plan.passed:
+        if passed != plan.passed:  # down too: a robot that went back (a load left behind in a restarted twin)
             plan.passed = passed
             return True
         return False
@@ -201,10 +201,10 @@ class FleetSupervisor:
         fresh = status.mission_current_s > max(status.found_s, self._acted_s[rid])
         grown = ours and plan.base + plan.uploaded != len(plan.items)  # tasks of a lost robot were added
         if plan.remaining <= 0:
-            if not ours and fresh and status.mission_state == mavlink.MISSION_STATE_ACTIVE and plan.lost_tasks_given:
+            if fresh and status.mission_state == mavlink.MISSION_STATE_ACTIVE and plan.lost_tasks_given:
                 self._record(rid, "clearing its mission: its tasks went to others while it was lost")
                 self.link.clear_mission(rid)
-            elif rid not in self._armed_once and not status.armed:
+            elif not status.armed and (rid not in self._armed_once or fresh):  # first time, or a restarted agent
                 self._record(rid, "arming (nothing to do; free to charge)")
                 self.link.arm(rid)
                 self._armed_once.add(rid)

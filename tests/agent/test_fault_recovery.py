@@ -178,3 +178,29 @@ def test_a_grab_that_finds_nothing_is_given_up_and_never_reported_reached(tmp_pa
     assert {0, 4} <= fleet.ground.status(1).items_reached
     saved = json.loads((tmp_path / "agent-1.state.json").read_text())
     assert saved["failed"] == [1, 2, 3] and not saved["carrying"]
+
+
+def test_a_robot_lost_for_good_has_its_tasks_done_by_the_other_and_is_stopped_when_it_comes_back(tmp_path, fleet_factory):
+    fleet = fleet_factory(scenario_file(tmp_path, robot_count=2, people=[]), [1, 2])
+    mine = [MissionItem.waypoint(0.9, 0.3, 0.5), MissionItem.waypoint(1.6, 0.3, 0.5)]
+    theirs = [MissionItem.waypoint(2.25, 0.4, 0.5), MissionItem.waypoint(2.8, 0.2, 0.5), MissionItem.waypoint(2.25, 0.4, 0.5)]
+    plan = PlanFile(tmp_path / "plan.json", "warehouse",
+                    {1: RobotPlan(mine, ["a", "b"]), 2: RobotPlan(theirs, ["c", "d", "e"])})
+    plan.save()
+    supervisor = FleetSupervisor(fleet.ground, plan, reassign_after_s=2.0, say=lambda text: None)
+    _wait(lambda: fleet.ground.status(2).mode == AgentMode.NAVIGATING, 60, "robot 2 under way", supervisor.step)
+    fleet.kill_agent(2)
+    _wait(lambda: plan.robots[2].lost_tasks_given, 60, "robot 2's tasks to move", supervisor.step)
+    assert [task for _, to, task in supervisor.reassigned] and all(to == 1 for _, to, _ in supervisor.reassigned)
+    moved = {task for _, _, task in supervisor.reassigned}
+    assert moved and moved <= {"c", "d", "e"}
+    fleet.start_agent(2)  # it comes back with its old mission restored: it must not do those tasks too
+    _wait(lambda: any("clearing its mission" in what for _, rid, what in supervisor.actions if rid == 2), 90,
+          "robot 2's mission to be cleared", supervisor.step)
+    _wait(supervisor.all_done, 180, "robot 1 to finish its and robot 2's tasks", supervisor.step)
+    assert plan.robots[1].tags[-len(moved):] and set(plan.robots[1].tags) >= moved
+    restarted = tmp_path / "agent-2.restart-1.mcap"
+    for proc in fleet.agents.values():
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=20)
+    assert _reached(restarted) == [], "robot 2 worked on tasks that had gone to robot 1"
