@@ -186,3 +186,21 @@ def test_a_person_walking_into_a_robot_holding_a_point_is_evaded(tmp_path, fleet
     with open(tmp_path / "agent-1.mcap", "rb") as stream:
         logs = [json.loads(m.data)["message"] for _, _, m in make_reader(stream).iter_messages(topics=["/robot/log"])]
     assert any(line.startswith("something coming at us") for line in logs), logs[-30:]
+
+
+def test_an_idle_robot_that_was_never_armed_steps_out_of_a_walkers_way(tmp_path, fleet_factory):
+    # A restarted agent waits disarmed for the ground; people walk on. Evasion is a reflex in every state but flat.
+    person = {"id": "pacer", "radius_m": 0.06, "height_m": 0.3, "speed_mps": 0.03,
+              "path": {"kind": "loop", "waypoints_m": [[0.12, 0.85], [0.85, 0.85]]}}
+    fleet = fleet_factory(scenario_file(tmp_path, robot_count=1, people=[person]), [1])
+    status = fleet.ground.status(1)
+    deadline = time.monotonic() + 150
+    while status.time_boot_ms < 70_000 and time.monotonic() < deadline:  # the walker passes the start point twice
+        time.sleep(0.2)
+    assert status.time_boot_ms >= 70_000 and not status.armed
+    report = fleet.report()
+    assert report["collisions_person"] == 0, report
+    fleet.close()
+    with open(tmp_path / "agent-1.mcap", "rb") as stream:
+        logs = [json.loads(m.data)["message"] for _, _, m in make_reader(stream).iter_messages(topics=["/robot/log"])]
+    assert any(line.startswith("something coming at us") for line in logs), logs[-30:]
