@@ -80,7 +80,7 @@ def _parser() -> argparse.ArgumentParser:
                         help="only check the bridge: answer ticks with zero wheel speeds and print the sensors")
     parser.add_argument("--ticks", type=cli_args.positive_int, default=20, help="with --probe: how many ticks to print (default: %(default)s)")
     parser.add_argument("--timeout-s", type=cli_args.positive_float, default=5.0,
-                        help="wall-clock wait for the first bridge tick before giving up (default: %(default)s)")
+                        help="with --probe: wall-clock wait for each bridge tick before giving up (default: %(default)s)")
     parser.add_argument("--duration-s", type=cli_args.positive_float, default=None, help="stop after this many wall seconds")
     return parser
 
