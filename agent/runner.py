@@ -163,6 +163,7 @@ def run_agent(robot_id: int, scenario: Scenario, bridge_url: str, gcs_url: str, 
             core._event(f"agent {robot_id} up: scenario {scenario.name}, planner {planner if learned else 'astar'}")
             tick_s: list[float] = []
             lost = False
+            lost_at = 0.0  # wall clock of the last datagram before the loss
             exit_code = 0
             while not stop["now"] and (duration_s is None or time.monotonic() - started < duration_s):
                 frame = bridge.recv_frame(0.05)
@@ -171,6 +172,7 @@ def run_agent(robot_id: int, scenario: Scenario, bridge_url: str, gcs_url: str, 
                 if frame is None:
                     if not lost and silent > BRIDGE_LOST_AFTER_S:
                         lost = True
+                        lost_at = time.monotonic() - silent
                         print(f"agent {robot_id}: bridge lost: no tick from {bridge_url} for {silent:.1f} s; "
                               f"waiting for it (giving up after {bridge_timeout_s:g} s)", file=sys.stderr, flush=True)
                         core.bridge_lost(silent, bridge_url)
@@ -182,8 +184,9 @@ def run_agent(robot_id: int, scenario: Scenario, bridge_url: str, gcs_url: str, 
                     continue
                 if lost:
                     lost = False
-                    print(f"agent {robot_id}: bridge back", file=sys.stderr, flush=True)
-                    core.bridge_back(silent)
+                    away = time.monotonic() - lost_at
+                    print(f"agent {robot_id}: bridge back after {away:.1f} s", file=sys.stderr, flush=True)
+                    core.bridge_back(away)
                 sensed = time.perf_counter()
                 left, right, grip = core.tick(frame)
                 if join_when_armed and frame.time_usec == 0 and not vehicle.state.armed:

@@ -15,7 +15,9 @@ the same seed (the baseline every figure is measured against):
 Figures (stable names): ``chaos_tasks_lost`` (over faulted runs: tasks the clean run of the
 seed does that the faulted one does not, by the twin's count), ``chaos_items_redone``
 (mission items an agent reported reached twice within one mission, from the agents' own
-MCAP logs; a chunk lost in a crash can only hide a redo, never invent one),
+MCAP logs; a chunk lost in a crash can only hide a redo, never invent one; the twin kill's
+are counted apart as ``twin_restart_items_redone``: a new world puts a carried load back at
+its pick-up, and fetching it again is the right thing to do),
 ``chaos_false_failures`` (runs that exit non-zero while the twin counts every task done),
 ``chaos_replays_accepted`` (replayed packets the agent acted on), ``chaos_depletions``
 (the twin's, over faulted runs), ``chaos_recovery_s_p50`` / ``_max`` (wall seconds from
@@ -399,7 +401,9 @@ def run(quick: bool = False) -> dict:
     lossy = [r.energy_j / clean[r.seed].energy_j for r in faulted if r.fault == "lossy20" and clean[r.seed].energy_j > 0]
     figures: dict = {
         "chaos_tasks_lost": sum(len(clean[r.seed].tasks_done - r.tasks_done) for r in faulted),
-        "chaos_items_redone": sum(r.redone for r in faulted),
+        "chaos_items_redone": sum(r.redone for r in faulted if r.fault != "twin_kill"),
+        # a restarted twin is a new world: a load a robot carried is back at its pick-up and is fetched again
+        "twin_restart_items_redone": sum(r.redone for r in faulted if r.fault == "twin_kill"),
         "chaos_false_failures": sum(1 for r in rows if r.exit_code != 0 and len(r.tasks_done) == r.tasks_total),
         "chaos_replays_accepted": acted,
         "chaos_replays_tried": replayed,
@@ -425,7 +429,7 @@ def run(quick: bool = False) -> dict:
                         "soak_all_done_frac": 1.0}
     print(f"{'figure':<28} value")
     for name in ("chaos_tasks_lost", "chaos_items_redone", "chaos_false_failures", "chaos_replays_accepted",
-                 "chaos_depletions", "chaos_recovery_s_p50", "chaos_recovery_s_max", "lossy20_energy_over_clean",
+                 "twin_restart_items_redone", "chaos_depletions", "chaos_recovery_s_p50", "chaos_recovery_s_max", "lossy20_energy_over_clean",
                  "clean_repeat_energy_over_clean",
                  "soak_all_done_frac", "soak_depletions", "soak_pad_handovers_max"):
         if name in figures:
