@@ -123,7 +123,7 @@ def _redone(out: Path, robot_ids: list[int]) -> int:
 
 def _truth(out: Path, twins: list[str]) -> tuple[set, int, float]:
     """Tasks done, depletions and energy by the twins' truth: the last twin's report, and before it what each
-    earlier (killed) twin's salvaged ``truth.mcap`` recorded."""
+    earlier (killed) twin's event journal recorded."""
     done, depletions, energy = set(), 0, 0.0
     for name in twins:
         report = out / name / "report.json"
@@ -133,14 +133,16 @@ def _truth(out: Path, twins: list[str]) -> tuple[set, int, float]:
             depletions += data["battery_depletions"]
             energy += data["energy_j"]
             continue
-        truth = out / name / "truth.mcap"
-        if truth.exists():
-            for m in read_recording(truth).messages:
-                if m.topic == "/truth/events":
-                    event = m.json()
-                    if event["kind"] == "task_done":
-                        done.add(event["other"])
-                    depletions += event["kind"] == "depleted"
+        journal = out / name / "events.jsonl"  # written as events happen: a killed twin keeps them all
+        if journal.exists():
+            for line in journal.read_text().splitlines():
+                try:
+                    event = json.loads(line)
+                except ValueError:
+                    continue  # a line cut by the kill
+                if event["kind"] == "task_done":
+                    done.add(event["other"])
+                depletions += event["kind"] == "depleted"
     return done, depletions, energy
 
 

@@ -11,7 +11,9 @@ Channels (JSON messages with ``jsonschema`` schemas; log time = simulation time)
 | ``/log`` | ``foxglove.Log`` | as they happen |
 
 Chunks are small (32 KiB) so a crash loses little: a file whose writer died has no
-summary, but a linear read recovers every flushed chunk.
+summary, but a linear read recovers every flushed chunk. The events also go, as they
+happen, to ``events.jsonl`` beside it (one JSON object a line, flushed at once), so a twin
+killed mid-run still leaves every verdict it reached (tasks done, depletions, contacts).
 """
 
 from __future__ import annotations
@@ -49,6 +51,7 @@ class TruthRecorder:
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._events_written = 0
+        self._journal = open(self.path.with_name("events.jsonl"), "a", encoding="utf-8")
         self._last_scene_tick = -10**9
         self._closed = False
         self._writer.add_metadata("scenario", {"name": world.scenario.name, "source": world.scenario.source,
@@ -144,8 +147,11 @@ class TruthRecorder:
 
     def _write_event(self, event: Event) -> None:
         t_ns = int(round(event.time_s * 1e9))
-        self._write("/truth/events", fx.EVENT, {"time_s": event.time_s, "kind": event.kind, "robot_id": event.robot_id,
-                                                "other": event.other, "detail": event.detail}, t_ns)
+        record = {"time_s": event.time_s, "kind": event.kind, "robot_id": event.robot_id, "other": event.other,
+                  "detail": event.detail}
+        self._write("/truth/events", fx.EVENT, record, t_ns)
+        self._journal.write(json.dumps(record) + "\n")
+        self._journal.flush()  # in the kernel at once: a killed process loses none of it
 
     def close(self) -> None:
         if self._closed:
@@ -156,6 +162,7 @@ class TruthRecorder:
             self._writer.finish()
         finally:
             self._stream.close()
+            self._journal.close()
 
     def __enter__(self) -> "TruthRecorder":
         return self
