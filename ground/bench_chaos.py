@@ -294,9 +294,10 @@ def _ground_kill_run(seed: int, out: Path, robots: int, tasks: int | None) -> Ru
     return run
 
 
-def _replay_attack(out: Path) -> tuple[int, int]:
-    """(replayed packets the agent acted on, packets replayed): a signed ARM and MISSION_START captured, the agent
-    killed and restarted, the packets sent again. Acting = an ACCEPTED ACK or an armed heartbeat."""
+def _replay_attack(out: Path) -> tuple[int, int, int]:
+    """(replayed packets the agent acted on, packets replayed, of them answered when genuine): a signed ARM and
+    MISSION_START captured, the agent killed and restarted, the packets sent again. Acting = an ACCEPTED ACK or an
+    armed heartbeat. The third figure shows the attack is real: the captured packets were accepted the first time."""
     from models.mavlink_io import MavCodec, UdpEndpoint, UdpUrl
 
     shutil.rmtree(out, ignore_errors=True)
@@ -329,7 +330,7 @@ def _replay_attack(out: Path) -> tuple[int, int]:
 
     agent = start()
     captured: list[bytes] = []
-    acted = 0
+    acted = answered = 0
     try:
         address = wait_for(lambda m, a: a if m.get_type() == "HEARTBEAT" else None, 60)
         if address is None:
@@ -338,7 +339,7 @@ def _replay_attack(out: Path) -> tuple[int, int]:
             data = codec.pack(mavlink.MAVLink_command_long_message(1, 1, cmd, 0, p1, 0, 0, 0, 0, 0, 0))
             captured.append(data)
             gcs.send(data, address)
-            wait_for(lambda m, a: True if m.get_type() == "COMMAND_ACK" else None, 5)
+            answered += wait_for(lambda m, a: True if m.get_type() == "COMMAND_ACK" else None, 5) is not None
         agent.kill()
         agent.wait(timeout=10)
         agent = start()
@@ -354,7 +355,7 @@ def _replay_attack(out: Path) -> tuple[int, int]:
         agent.wait(timeout=10)
         codec.close()
         gcs.close()
-    return acted, len(captured)
+    return acted, len(captured), answered
 
 
 def _soak(runs: int) -> dict:
@@ -399,7 +400,7 @@ def run(quick: bool = False) -> dict:
                   f"{' error ' + r.error if r.error else ''}", flush=True)
     faulted = [r for r in rows if r.fault != "clean"]
     recoveries = sorted(r.recovery_s for r in faulted if r.recovery_s is not None)
-    acted, replayed = _replay_attack(OUT_DIR / "replay")
+    acted, replayed, answered = _replay_attack(OUT_DIR / "replay")
     lossy = [r.energy_j / clean[r.seed].energy_j for r in faulted if r.fault == "lossy20" and clean[r.seed].energy_j > 0]
     figures: dict = {
         "chaos_tasks_lost": sum(len(clean[r.seed].tasks_done - r.tasks_done) for r in faulted),
@@ -409,6 +410,7 @@ def run(quick: bool = False) -> dict:
         "chaos_false_failures": sum(1 for r in rows if r.exit_code != 0 and len(r.tasks_done) == r.tasks_total),
         "chaos_replays_accepted": acted,
         "chaos_replays_tried": replayed,
+        "chaos_replays_answered_when_genuine": answered,
         "chaos_depletions": sum(r.depletions for r in faulted),
         "chaos_recovery_s_p50": statistics.median(recoveries) if recoveries else None,
         "chaos_recovery_s_max": max(recoveries) if recoveries else None,
