@@ -49,6 +49,7 @@ from models.mavlink_io import mavlink
 from models.mission_items import MAV_CMD_DOCK_AND_CHARGE, MissionItem
 from models.scenario import Scenario
 
+from agent import pads
 from agent.battery import BatteryConfig, BatteryManager
 from agent.evasion import Evasion
 from agent.navigator import Navigator
@@ -69,11 +70,15 @@ BACKOFF_S = 0.5
 SERVICE_DRIFT_M = 0.04  # pushed farther than this off a hold point: drive back to it
 HOLD_STILL_MPS = 0.015  # moving faster than this during a hold starts the hold again
 SERVICE_MARGIN_S = 0.25  # hold a little past the service time, so the hold is complete whatever the tick phase
-RELEASE_ABOVE_FRAC = 0.30  # a charging robot may give its pad to a waiting one once it holds this much
-RELEASE_LEAD_FRAC = 0.20  # ... and this much more than the waiting one
-CRITICAL_FRAC = 0.08  # a waiting robot this low gets the pad sooner (half the lead, whatever we hold)
+# Who gives a pad up to whom, and when: ``agent.pads`` (its thresholds live there).
 PARK_MIN_M, PARK_MAX_M = STANDOFF_M + 0.10, STANDOFF_M + 0.30  # where a robot done with a pad parks
+STANDOFF_RING_M = STANDOFF_M + 0.06  # a stopped robot this near a pad (and not on it) waits for it
+STANDOFF_TOO_CLOSE_M = STANDOFF_M - 0.05  # a robot waiting nearer than this boxes the holder in: it backs off
+PARK_SPARE_FRAC = 0.10  # a finished robot giving a pad up parks away from it only this far above its queue reserve
+IDLE_SETTLE_S = 2.0  # armed and idle this long before it goes to charge on its own (a start usually follows the arm)
 GO_ON_SPARE_FRAC = 0.10
+GO_ON_BARE_SPARE_FRAC = 0.05  # what is left of that spare when a robot about to run flat waits: less, and the first
+# battery check after leaving sends it straight back (the margin it learns moves by a few % from one leg to the next)
 DOCK_GIVE_UP_S = 12.0  # a fine approach that has not reached the pad by then backs out and tries again
 # Stepping out of someone's way is a reflex, not a mission action: it works disarmed (idle, a restarted agent
 # waiting for the ground), holding (failsafe) and waiting, as well as at work. Not on a pad (the queue's business),
@@ -81,6 +86,7 @@ DOCK_GIVE_UP_S = 12.0  # a fine approach that has not reached the pad by then ba
 EVADE_MODES = (AgentMode.IDLE, AgentMode.READY, AgentMode.NAVIGATING, AgentMode.SERVICING, AgentMode.RETURNING,
                AgentMode.RESUMING, AgentMode.FAILSAFE_HOLD)
 CLOCK_JUMP_BACK_S = 0.5  # the bridge's time went back this much: a restarted twin
+DRIVING_MIN_M = 1e-3  # [m] moved in one tick to count as driving when learning the battery margin
 CAMERA_DISTRUST_REPLANS = 8  # avoidance replans on one leg before its camera-only detections are left out
 HOLD_OFF_S = 15.0  # a pad given up to another robot is left to it this long (or until it is on it)
 
@@ -137,6 +143,7 @@ class AgentCore:
         self._pullover: tuple[float, float] | None = None
         self._parking: tuple[float, float] | None = None  # where a robot with nothing to do moves out of the way
         self._hold_off_pad: tuple[int, float] | None = None  # (charger, until): a pad we gave up, left to another
+        self._turn_wait: tuple[int, float] | None = None  # (charger, since): a free pad left to a needier robot
         self._neighbours: dict[int, tuple[float, float]] = {}
         self._moving_neighbours: set[int] = set()
         self._last_ir = (math.inf,) * 8
@@ -214,43 +221,122 @@ class AgentCore:
         return out
 
     def _free_reachable_charger(self, taken_index: int) -> int | None:
-        """Another charger that is free and reachable with the reserve left, nearest first."""
+        """Another charger reachable with the reserve left: a free one, nearest first, else one whose
+        holder will make way for us soon (``pads.will_make_way``: a finished robot sitting on it
+        charged, say), nearest first."""
         here = self.pose[:2]
         options = []
         for index, charger in enumerate(self.scenario.chargers):
-            if index == taken_index or self._pad_taken(index):
+            if index == taken_index:
                 continue
+            if self._pad_taken(index):
+                if not pads.will_make_way(self._shown_frac(), self._pad_holder_frac(index)):
+                    continue
+                rank = 1
+            else:
+                rank = 0
             needed = self.battery.needed_j(here, [], 0.0, charger.pose.xy)
             if not self.battery.must_charge(needed):
-                options.append((self.battery.distance_m(here, charger.pose.xy), index))
-        return min(options)[1] if options else None
+                options.append((rank, self.battery.distance_m(here, charger.pose.xy), index))
+        return min(options)[2] if options else None
 
     def _pad_taken(self, index: int) -> bool:
         charger = self.scenario.chargers[index]
         return any(math.dist(xy, charger.pose.xy) <= charger.pad_radius_m + 0.02 for xy in self._neighbours.values())
 
-    def _waiting_for_pad(self, index: int) -> list[float]:
-        """Charge fractions of the stopped neighbours waiting at this pad's standoff (NaN: not heard)."""
+    def _near_pad(self, index: int, moving_too: bool = False) -> list[pads.Waiter]:
+        """Neighbours at this pad's standoff, not on it, with their relayed charge (NaN: not heard):
+        the stopped ones (those waiting for it), or with ``moving_too`` also those driving there."""
         charger = self.scenario.chargers[index]
-        return [self.vehicle.neighbours[nid].battery_frac for nid, xy in self._neighbours.items()
-                if charger.pad_radius_m + 0.02 < math.dist(xy, charger.pose.xy) <= STANDOFF_M + 0.06
-                and nid not in self._moving_neighbours]
+        return [pads.Waiter(nid, self.vehicle.neighbours[nid].battery_frac) for nid, xy in self._neighbours.items()
+                if charger.pad_radius_m + 0.02 < math.dist(xy, charger.pose.xy) <= STANDOFF_RING_M
+                and (moving_too or nid not in self._moving_neighbours)]
 
-    def _should_release_pad(self, index: int) -> bool:
-        """Give the pad up to a waiting robot that needs it more (a robot whose charge we have not
-        heard counts as empty): when we can carry on with what comes next and hold
-        ``RELEASE_ABOVE_FRAC`` and ``RELEASE_LEAD_FRAC`` more than it; or, when it is below
-        ``CRITICAL_FRAC`` and would run flat waiting, as soon as we hold half that lead more
-        (then we wait our turn in its place). Two robots that cannot go on do not swap back and
-        forth: below the critical charge the pad stays with the one on it."""
+    def _waiting_for_pad(self, index: int) -> list[pads.Waiter]:
+        """The stopped neighbours waiting at this pad's standoff."""
+        return self._near_pad(index)
+
+    def _pad_holder_frac(self, index: int) -> float:
+        """The relayed charge of the neighbour on this pad (NaN: none, or not heard)."""
+        charger = self.scenario.chargers[index]
+        for nid, xy in self._neighbours.items():
+            if math.dist(xy, charger.pose.xy) <= charger.pad_radius_m + 0.02:
+                return self.vehicle.neighbours[nid].battery_frac
+        return math.nan
+
+    def _shown_frac(self) -> float:
+        """Our charge as the others see it (the relayed 1 % field), so that queue order agrees."""
+        shown = self.vehicle.state.remaining_frac
+        return shown if math.isfinite(shown) else self.battery.soc_frac
+
+    def _pad_energy(self, index: int) -> pads.PadEnergy:
+        config = self.battery.config
+        return pads.PadEnergy(self.battery.capacity_j, self.battery.idle_w, self.scenario.chargers[index].power_w,
+                              config.reserve_frac, config.target_frac)
+
+    def _finished(self) -> bool:
+        """No mission work left to protect: idle after the mission, or charging to be ready or to hold."""
+        return self.mode == AgentMode.READY or self._after_charge in ("ready", "hold")
+
+    def _idle_needs_charge(self, index: int, spare_frac: float = 0.0) -> bool:
+        """A robot with nothing to do goes to charge while it can still reach charger ``index`` and
+        outwait one whole charge of a robot ahead of it there (``agent.pads``, rule 2), with
+        ``spare_frac`` of capacity to spare."""
+        trip_j = self.battery.needed_j(self.pose[:2], [], 0.0, self._charger_xy(index))
+        spare_j = spare_frac * self.battery.capacity_j
+        return self.battery.must_charge(trip_j + self._pad_energy(index).queue_reserve_j() + spare_j)
+
+    def _pad_decision(self, index: int) -> pads.PadDecision:
+        """Keep the pad we are on, leave it, or swap it for a robot about to run flat (``agent.pads``)."""
         waiting = self._waiting_for_pad(index)
         if not waiting:
+            return pads.PadDecision(pads.PadAction.KEEP)
+        finished = self._finished()
+        target = self.battery.config.target_frac if self.mode == AgentMode.READY else self._charge_target
+        battery = self.battery
+        holder = pads.Holder(self.robot.id, battery.soc_frac, target, finished,
+                             go_on_frac=0.0 if finished else self._go_on_frac(GO_ON_SPARE_FRAC),
+                             go_on_bare_frac=0.0 if finished else self._go_on_frac(GO_ON_BARE_SPARE_FRAC),
+                             trip_j=2 * PARK_MAX_M * battery.energy_per_m_j * battery.margin)  # out and back
+        return pads.holder_decision(holder, waiting, self._pad_energy(index))
+
+    def _give_up_pad(self, index: int, decision: pads.PadDecision) -> None:
+        """Act on a decision to leave or swap the pad we are on (and count it as a hand-over)."""
+        self.counters.pad_releases += 1
+        waiter = decision.waiter
+        self._say(mavlink.MAV_SEVERITY_INFO, f"giving pad {self.scenario.chargers[index].id} to robot "
+                  f"{waiter.robot_id if waiter else '?'} (at {waiter.frac if waiter else math.nan:.0%}; we hold "
+                  f"{self.battery.soc_frac:.0%}): {decision.why}")
+        finished = self._finished()
+        if decision.action == pads.PadAction.LEAVE and not finished:
+            self._done_charging()  # on with the mission
+            return
+        if (decision.action == pads.PadAction.LEAVE and finished and self._after_charge != "hold"
+                and not self._idle_needs_charge(index, spare_frac=PARK_SPARE_FRAC)):
+            if self.mode == AgentMode.CHARGING:
+                self._done_charging()
+            self._parking = self._parking_point(index)  # enough to wait away from the pad: park out of the way
+            return
+        # a swap, or a finished robot that must wait its turn: back off to the standoff and queue there
+        if self.mode == AgentMode.READY:  # charged and idle on it: it is our pad to come back to
+            self._charger, self._charge_target, self._after_charge = index, self.battery.config.target_frac, "ready"
+        self._parking = self._parking_point(index, STANDOFF_M - 0.02, STANDOFF_M + 0.04)
+        self._hold_off_pad = (index, self.now_s + HOLD_OFF_S)
+        self.nav.leg = None
+        self._set_mode(AgentMode.RETURNING, "pad given up: waiting our turn")
+
+    def _my_turn_at(self, index: int) -> bool:
+        """Is this free pad ours to take? The neediest robot near it goes first (``pads.my_turn``);
+        one that has not taken it within ``pads.TURN_TIMEOUT_S`` is passed over."""
+        contenders = self._near_pad(index, moving_too=True)
+        if pads.my_turn(self.robot.id, self._shown_frac(), contenders):
+            self._turn_wait = None
+            return True
+        since = self._turn_wait[1] if self._turn_wait is not None and self._turn_wait[0] == index else math.nan
+        if not since <= self.now_s:  # first time (or a restarted clock)
+            self._turn_wait = (index, self.now_s)
             return False
-        soc = self.battery.soc_frac
-        neediest = min(w if math.isfinite(w) else 0.0 for w in waiting)
-        if neediest < CRITICAL_FRAC:
-            return soc >= neediest + RELEASE_LEAD_FRAC / 2
-        return soc >= max(RELEASE_ABOVE_FRAC, neediest + RELEASE_LEAD_FRAC) and self._can_go_on()
+        return self.now_s - since > pads.TURN_TIMEOUT_S
 
     def _pad_under_us(self) -> int | None:
         x, y, _ = self.pose
@@ -303,7 +389,9 @@ class AgentCore:
         self.battery.update(b.voltage_v)
         energy = self.battery.energy_j
         moved = math.dist((x, y), self._last_xy)
-        if math.isfinite(self._last_energy_j) and not b.charging and moved > 0:
+        # only ticks of real driving teach the margin: a robot standing at a standoff jitters by a fraction of a
+        # millimetre, and booking its idle draw as driving doubled every later estimate (5 mm/tick at cruise)
+        if math.isfinite(self._last_energy_j) and not b.charging and moved > DRIVING_MIN_M:
             self.battery.observe(moved, max(self._last_energy_j - energy, 0.0))
         self._last_xy, self._last_energy_j = (x, y), energy
         for ack_command, ack_result in frame.acks:
@@ -442,6 +530,27 @@ class AgentCore:
         self.memory.neighbour_seen_s[:] = -math.inf
         self.memory.detections = []
         self.evasion = Evasion(self.scenario.grid)
+        if self.carrying:
+            self._load_left_behind()
+
+    def _load_left_behind(self) -> None:
+        """A new world has the load back where it was picked up: go back to that pick-up (its waypoint and grab)."""
+        mission = self.vehicle.mission
+        items = self._items()
+        grabs = [k for k in range(min(mission.current, len(items)) - 1, -1, -1)
+                 if items[k].command == mavlink.MAV_CMD_DO_GRIPPER and items[k].param2 == mavlink.GRIPPER_ACTION_GRAB]
+        self.carrying = False
+        if not grabs:
+            return
+        back = grabs[0] - 1 if grabs[0] > 0 and items[grabs[0] - 1].command == mavlink.MAV_CMD_NAV_WAYPOINT else grabs[0]
+        mission.reached -= set(range(back, mission.current))
+        self._say(mavlink.MAV_SEVERITY_WARNING, f"the twin restarted while we carried a load: it is back at its pick-up; "
+                  f"back to item {back}")
+        mission.set_current(back)
+        if self._resume_item is not None:
+            self._resume_item = back
+        if self.mode in (AgentMode.SERVICING, AgentMode.RESUMING):
+            self._set_mode(AgentMode.NAVIGATING, f"back to item {back}")
 
     def _requests(self) -> None:
         for name, value in self.vehicle.requests:
@@ -550,14 +659,20 @@ class AgentCore:
 
     def _make_way(self, x: float, y: float, yaw: float) -> tuple[float, float] | None:
         """A robot with nothing to do is in the way of those at work: it leaves a pad another
-        robot waits for, and pulls over for a robot driving toward it (a finished robot must not
-        sit on a drop zone or in an aisle). Wheel speeds while moving, else None."""
-        if self._parking is None:
-            pad = self._pad_under_us()
-            if pad is not None and (self._waiting_for_pad(pad) or self.battery.soc_frac >= self.battery.config.target_frac):
-                self._parking = self._parking_point(pad)  # charged and idle: leave the pad free for others
-                self._event(f"leaving pad {self.scenario.chargers[pad].id} free: parking at "
-                            f"({self._parking[0]:.2f}, {self._parking[1]:.2f})")
+        robot waits for, once it holds the reserve it keeps for itself (``agent.pads``, rule 2;
+        until then, and while nobody waits, it stays on the pad: charged, it neither drains nor
+        drives), and off a pad it pulls over for a robot driving toward it (a finished robot must
+        not sit on a drop zone or in an aisle). Wheel speeds while moving, else None."""
+        pad = self._pad_under_us() if self._parking is None else None
+        if pad is not None:
+            decision = self._pad_decision(pad)
+            if decision.action == pads.PadAction.KEEP:
+                return None  # on the pad, the queue rule decides; a robot coming here waits at the standoff
+            self._give_up_pad(pad, decision)
+            if self.mode != AgentMode.READY:
+                return 0.0, 0.0  # queued at the standoff: the RETURNING branch drives from the next tick
+            self._event(f"leaving pad {self.scenario.chargers[pad].id} free: parking at "
+                        f"({self._parking[0]:.2f}, {self._parking[1]:.2f})")
         if self._parking is None:
             coming = {}
             for nid, (nx, ny) in self._neighbours.items():
@@ -613,11 +728,13 @@ class AgentCore:
             making_way = self._make_way(x, y, yaw)
             if making_way is not None:
                 return making_way[0], making_way[1], None
-            home = self._charger_xy(self._home_index())
-            if math.dist((x, y), home) > 0.05:
-                needed = self.battery.needed_j((x, y), [], 0.0, home) + 60.0 * self.battery.idle_w
-                if self.battery.must_charge(needed):  # waiting here would strand it: go home and charge
-                    self._go_charge(self._home_index(), self.battery.config.target_frac, after="ready", why="idle, battery low")
+            if (self.mode == AgentMode.READY and self._pad_under_us() is None
+                    and self.now_s - self._phase_started_s > IDLE_SETTLE_S):
+                nearest = min(range(len(self.scenario.chargers)),
+                              key=lambda i: self.battery.distance_m((x, y), self._charger_xy(i)))
+                if self._idle_needs_charge(nearest):
+                    # waiting here much longer would leave too little to outwait a queue at the pad: charge now
+                    self._go_charge(nearest, self.battery.config.target_frac, after="ready", why="idle, battery low")
             return 0.0, 0.0, None
         if mode in (AgentMode.BOOT, AgentMode.IDLE, AgentMode.READY, AgentMode.FAILSAFE_HOLD, AgentMode.DEPLETED):
             return 0.0, 0.0, None
@@ -710,6 +827,9 @@ class AgentCore:
             index = self._charger if self._charger is not None else self._home_index()
             pad = self._charger_xy(index)
             if mode == AgentMode.RETURNING:
+                if (self._parking is not None and self._hold_off_pad is None and not self._pad_taken(index)
+                        and self._my_turn_at(index)):
+                    self._parking = None  # we were backing off a pad that is free now, and ours to take
                 leaving = self._to_parking(x, y, yaw)  # off the pad we gave up, to the standoff
                 if leaving is not None:
                     return leaving[0], leaving[1], None
@@ -718,7 +838,10 @@ class AgentCore:
                 if hold is not None and (taken or self.now_s > hold[1] or hold[0] != index):
                     self._hold_off_pad = hold = None  # the other robot is on it (or never came)
                 taken = taken or hold is not None
-                if taken:  # a free pad beats a queue, even when the ground assigned this one
+                # a free pad beats a queue, even when the ground assigned this one; not when the robot on this
+                # one holds so much more than we do that it will make way for us soon (``pads.divert_worthwhile``)
+                if taken and pads.divert_worthwhile(self._shown_frac(), self._pad_holder_frac(index),
+                                                    finished=self._finished(), gave_it_up=hold is not None):
                     other = self._free_reachable_charger(index)
                     if other is not None:
                         self._charger = index = other
@@ -726,7 +849,17 @@ class AgentCore:
                         self.nav.leg = None
                         self._event(f"charger taken: going to {self.scenario.chargers[other].id} instead")
                         taken = False
-                if taken and math.dist((x, y), pad) < STANDOFF_M + 0.03:
+                near = math.dist((x, y), pad) < STANDOFF_M + 0.03
+                if taken:
+                    self._turn_wait = None
+                elif near and not self._my_turn_at(index):
+                    taken = True  # free, but a needier robot next to it goes first
+                if taken and near:
+                    if math.dist((x, y), pad) < STANDOFF_TOO_CLOSE_M and self._pad_taken(index):
+                        # so close to the robot on the pad that it could not get out
+                        self._parking = self._parking_point(index, STANDOFF_M - 0.02, STANDOFF_M + 0.04)
+                        self._event(f"too close to the taken pad: backing off to ({self._parking[0]:.2f}, "
+                                    f"{self._parking[1]:.2f})")
                     return 0.0, 0.0, None  # wait our turn at the standoff
                 left, right, arrived = self._drive_leg(pad, tolerance=STANDOFF_M if taken else 0.03)
                 if arrived and not taken:
@@ -755,18 +888,9 @@ class AgentCore:
                 self.vehicle.state.mode = AgentMode.DOCKING  # crept off the pad centre: settle again, quietly
                 return 0.0, 0.0, None
             charging = self.vehicle.state.charge_state == mavlink.MAV_BATTERY_CHARGE_STATE_CHARGING
-            if self._should_release_pad(index):
-                self.counters.pad_releases += 1
-                self._say(mavlink.MAV_SEVERITY_INFO, f"giving pad {self.scenario.chargers[index].id} to a robot that needs "
-                          f"it more (at {self.battery.soc_frac:.0%})")
-                if self._can_go_on():
-                    self._done_charging()
-                    return 0.0, 0.0, None
-                # not enough to carry on: swap places with it and wait our turn at the standoff
-                self._parking = self._parking_point(index, STANDOFF_M - 0.02, STANDOFF_M + 0.04)
-                self._hold_off_pad = (index, self.now_s + HOLD_OFF_S)
-                self.nav.leg = None
-                self._set_mode(AgentMode.RETURNING, "pad given up: waiting our turn")
+            decision = self._pad_decision(index)
+            if decision.action != pads.PadAction.KEEP:  # leave for work or to park, or swap and wait our turn
+                self._give_up_pad(index, decision)
                 return 0.0, 0.0, None
             if self.battery.soc_frac >= self._charge_target - 1e-3 or (
                     not charging and self.now_s - self._phase_started_s > CHARGE_WAIT_S and self.battery.soc_frac > 0.98):
@@ -849,17 +973,19 @@ class AgentCore:
             return 0.0
         return self.battery.needed_j(self.pose[:2], [(item.x_m, item.y_m)], item.param1, self._charger_xy(charger_index))
 
-    def _can_go_on(self) -> bool:
-        """After a charge cut short: is there clearly enough (``GO_ON_SPARE_FRAC`` to spare, so
-        that the next item's check does not send us straight back) to carry on with what comes next?"""
+    def _go_on_frac(self, spare_frac: float = GO_ON_SPARE_FRAC) -> float:
+        """The charge [fraction] from which we can carry on with what comes next (reach the next item,
+        serve it and reach a charger with the reserve) with ``spare_frac`` to spare; 0 with nothing to
+        carry on with."""
         after = self._after_charge
-        spare = GO_ON_SPARE_FRAC * self.battery.capacity_j
         if after == "resume" and self._resume_item is not None:
-            return not self.battery.must_charge(self._needed_for(self._resume_item, self._charger_for_return()) + spare)
-        if after == "next":
-            nxt = self.vehicle.mission.current + 1
-            return not self.battery.must_charge(self._needed_for(nxt, self._charger_for_return()) + spare)
-        return True
+            item = self._resume_item
+        elif after == "next":
+            item = self.vehicle.mission.current + 1
+        else:
+            return 0.0
+        needed_j = self._needed_for(item, self._charger_for_return())
+        return needed_j / self.battery.capacity_j + self.battery.config.reserve_frac + spare_frac
 
     def _battery_low(self, item_index: int) -> bool:
         """Turn back now if going on to item ``item_index`` would leave too little to reach a charger."""

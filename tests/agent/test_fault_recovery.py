@@ -75,6 +75,8 @@ def test_an_agent_killed_mid_mission_resumes_after_a_restart_without_redoing_ite
     fleet.start_agent(1)  # the same command line: same --log, same state file
     _wait(supervisor.all_done, 150, "the mission to finish after the restart", supervisor.step)
 
+    fleet.agents[1].send_signal(signal.SIGTERM)  # a clean stop finishes the log (its last chunk is written then)
+    fleet.agents[1].wait(timeout=20)
     first, second = tmp_path / "agent-1.mcap", tmp_path / "agent-1.restart-1.mcap"
     assert first.exists() and second.exists(), "a restart must write a new log next to the crashed one"
     assert read_recording(first).messages, "the crashed log was overwritten or lost"
