@@ -86,6 +86,9 @@ DOCK_GIVE_UP_S = 12.0  # a fine approach that has not reached the pad by then ba
 EVADE_MODES = (AgentMode.IDLE, AgentMode.READY, AgentMode.NAVIGATING, AgentMode.SERVICING, AgentMode.RETURNING,
                AgentMode.RESUMING, AgentMode.FAILSAFE_HOLD)
 CLOCK_JUMP_BACK_S = 0.5  # the bridge's time went back this much: a restarted twin
+YIELD_HOLD_EXTRA_M = 0.15  # stay pulled over while the robot we yield to is this much farther than YIELD_DISTANCE_M
+YIELD_HOLD_MAX_S = 30.0  # ... but not longer than this (it may have parked for good)
+ACTOR_IR_GUARD_M = 0.04  # [m] the MADDPG actor hands over to the controller when an IR sensor reads closer
 DRIVING_MIN_M = 1e-3  # [m] moved in one tick to count as driving when learning the battery margin
 CAMERA_DISTRUST_REPLANS = 8  # avoidance replans on one leg before its camera-only detections are left out
 HOLD_OFF_S = 15.0  # a pad given up to another robot is left to it this long (or until it is on it)
@@ -141,6 +144,8 @@ class AgentCore:
         self._regrabs = 0  # re-approaches after a failed grab
         self._regrab_xy: tuple[float, float] | None = None
         self._pullover: tuple[float, float] | None = None
+        self._yield_to: int | None = None  # the robot we pulled over for
+        self._yield_since_s = 0.0
         self._parking: tuple[float, float] | None = None  # where a robot with nothing to do moves out of the way
         self._hold_off_pad: tuple[int, float] | None = None  # (charger, until): a pad we gave up, left to another
         self._turn_wait: tuple[int, float] | None = None  # (charger, since): a free pad left to a needier robot
@@ -613,10 +618,25 @@ class AgentCore:
         left, right, arrived = self.nav.follow(x, y, yaw, self.now_s, blocked, people)
         if self.actor is not None and not arrived and self.nav.leg is not None:
             near = {nid: xy for nid, xy in self._neighbours.items() if math.dist(xy, (x, y)) < NEIGHBOUR_RADIUS_M}
-            if near:
+            # the actor is for traffic: robots standing still (parked, charging, not yet started) are obstacles,
+            # which the planner goes round; the actor swung wide into a shelf corner past a parked neighbour
+            # and it drives only in the open: with something within ACTOR_IR_GUARD_M of an IR sensor, the classical
+            # controller follows the planned path, which keeps the map's margins (the actor was trained in the open)
+            if near and any(nid in self._moving_neighbours for nid in near) and not self._static_close(near):
                 left, right = self._actor_wheels(near, self.nav.leg.waypoints[0])
                 self.counters.actor_ticks += 1
         return left, right, arrived
+
+    def _static_close(self, near: dict[int, tuple[float, float]]) -> bool:
+        """An IR sensor reads something within ``ACTOR_IR_GUARD_M`` that is not one of the ``near`` robots."""
+        x, y, yaw = self.pose
+        for angle, ir in zip(EPUCK.ir_angles_rad, self._last_ir):
+            if math.isfinite(ir) and ir < ACTOR_IR_GUARD_M:
+                reach = EPUCK.body_radius_m + ir
+                hit = (x + reach * math.cos(yaw + angle), y + reach * math.sin(yaw + angle))
+                if all(math.dist(hit, xy) > EPUCK.body_radius_m + 0.03 for xy in near.values()):
+                    return True
+        return False
 
     def _actor_wheels(self, near: dict[int, tuple[float, float]], waypoint: tuple[float, float]) -> tuple[float, float]:
         """The MADDPG actor's wheel command from the coop-local observation (own row first)."""
@@ -641,6 +661,13 @@ class AgentCore:
         """
         others = {nid: xy for nid, xy in self._neighbours.items()  # a parked or charging robot is an obstacle, not traffic
                   if nid < self.robot.id and nid in self._moving_neighbours and math.dist(xy, (x, y)) < YIELD_DISTANCE_M}
+        held = self._yield_to
+        if (not others and self._pullover is not None and held in self._neighbours
+                and math.dist(self._neighbours[held], (x, y)) < YIELD_DISTANCE_M + YIELD_HOLD_EXTRA_M
+                and self.now_s - self._yield_since_s < YIELD_HOLD_MAX_S):
+            # the robot we pulled over for may stop to replan round us: stay aside until it has gone by (it
+            # used to count as parked the moment it stopped, we pulled back into its way, and both waited forever)
+            others = {held: self._neighbours[held]}
         if not others:
             if self._pullover is not None:
                 self._event("right of way given: continuing")
@@ -649,6 +676,7 @@ class AgentCore:
         nid = min(others, key=lambda k: math.dist(others[k], (x, y)))
         if self._pullover is None:
             self.counters.yields += 1
+            self._yield_to, self._yield_since_s = nid, self.now_s
             self._pullover = self._pullover_point(x, y, others[nid])
             self._event(f"yielding to robot {nid}: pulling over to ({self._pullover[0]:.2f}, {self._pullover[1]:.2f})")
         if math.dist((x, y), self._pullover) > 0.015:
