@@ -145,6 +145,7 @@ class AgentCore:
         self._regrab_xy: tuple[float, float] | None = None
         self._pullover: tuple[float, float] | None = None
         self._yield_to: int | None = None  # the robot we pulled over for
+        self._standoff_goal: tuple[int, tuple[float, float]] | None = None  # (charger, where to queue at it)
         self._yield_since_s = 0.0
         self._parking: tuple[float, float] | None = None  # where a robot with nothing to do moves out of the way
         self._hold_off_pad: tuple[int, float] | None = None  # (charger, until): a pad we gave up, left to another
@@ -889,7 +890,15 @@ class AgentCore:
                         self._event(f"too close to the taken pad: backing off to ({self._parking[0]:.2f}, "
                                     f"{self._parking[1]:.2f})")
                     return 0.0, 0.0, None  # wait our turn at the standoff
-                left, right, arrived = self._drive_leg(pad, tolerance=STANDOFF_M if taken else 0.03)
+                if taken:
+                    # to a free spot on the standoff ring, not to the pad: the robot on it blocks the pad's cell, and a
+                    # leg to a blocked goal is a wait where it was (a queued robot ran flat 40 cm from the pad)
+                    if self._standoff_goal is None or self._standoff_goal[0] != index:
+                        self._standoff_goal = (index, self._parking_point(index, STANDOFF_M - 0.04, STANDOFF_M + 0.01))
+                    left, right, arrived = self._drive_leg(self._standoff_goal[1], tolerance=0.03)
+                    return (0.0, 0.0, None) if arrived else (left, right, None)
+                self._standoff_goal = None
+                left, right, arrived = self._drive_leg(pad, tolerance=0.03)
                 if arrived and not taken:
                     self._set_mode(AgentMode.DOCKING, f"at charger {self.scenario.chargers[index].id}")
                 return left, right, None
