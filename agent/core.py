@@ -88,7 +88,6 @@ EVADE_MODES = (AgentMode.IDLE, AgentMode.READY, AgentMode.NAVIGATING, AgentMode.
 CLOCK_JUMP_BACK_S = 0.5  # the bridge's time went back this much: a restarted twin
 YIELD_HOLD_EXTRA_M = 0.15  # stay pulled over while the robot we yield to is this much farther than YIELD_DISTANCE_M
 YIELD_HOLD_MAX_S = 30.0  # ... but not longer than this (it may have parked for good)
-ACTOR_IR_GUARD_M = 0.04  # [m] the MADDPG actor hands over to the controller when an IR sensor reads closer
 DRIVING_MIN_M = 1e-3  # [m] moved in one tick to count as driving when learning the battery margin
 CAMERA_DISTRUST_REPLANS = 8  # avoidance replans on one leg before its camera-only detections are left out
 HOLD_OFF_S = 15.0  # a pad given up to another robot is left to it this long (or until it is on it)
@@ -621,23 +620,10 @@ class AgentCore:
             near = {nid: xy for nid, xy in self._neighbours.items() if math.dist(xy, (x, y)) < NEIGHBOUR_RADIUS_M}
             # the actor is for traffic: robots standing still (parked, charging, not yet started) are obstacles,
             # which the planner goes round; the actor swung wide into a shelf corner past a parked neighbour
-            # and it drives only in the open: with something within ACTOR_IR_GUARD_M of an IR sensor, the classical
-            # controller follows the planned path, which keeps the map's margins (the actor was trained in the open)
-            if near and any(nid in self._moving_neighbours for nid in near) and not self._static_close(near):
+            if near and any(nid in self._moving_neighbours for nid in near):
                 left, right = self._actor_wheels(near, self.nav.leg.waypoints[0])
                 self.counters.actor_ticks += 1
         return left, right, arrived
-
-    def _static_close(self, near: dict[int, tuple[float, float]]) -> bool:
-        """An IR sensor reads something within ``ACTOR_IR_GUARD_M`` that is not one of the ``near`` robots."""
-        x, y, yaw = self.pose
-        for angle, ir in zip(EPUCK.ir_angles_rad, self._last_ir):
-            if math.isfinite(ir) and ir < ACTOR_IR_GUARD_M:
-                reach = EPUCK.body_radius_m + ir
-                hit = (x + reach * math.cos(yaw + angle), y + reach * math.sin(yaw + angle))
-                if all(math.dist(hit, xy) > EPUCK.body_radius_m + 0.03 for xy in near.values()):
-                    return True
-        return False
 
     def _actor_wheels(self, near: dict[int, tuple[float, float]], waypoint: tuple[float, float]) -> tuple[float, float]:
         """The MADDPG actor's wheel command from the coop-local observation (own row first)."""
