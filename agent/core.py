@@ -145,6 +145,7 @@ class AgentCore:
         self._pullover: tuple[float, float] | None = None
         self._yield_to: int | None = None  # the robot we pulled over for
         self._standoff_goal: tuple[int, tuple[float, float]] | None = None  # (charger, where to queue at it)
+        self._traffic: set[int] = set()  # near robots seen moving since they came near
         self._yield_since_s = 0.0
         self._parking: tuple[float, float] | None = None  # where a robot with nothing to do moves out of the way
         self._hold_off_pad: tuple[int, float] | None = None  # (charger, until): a pad we gave up, left to another
@@ -618,9 +619,12 @@ class AgentCore:
         left, right, arrived = self.nav.follow(x, y, yaw, self.now_s, blocked, people)
         if self.actor is not None and not arrived and self.nav.leg is not None:
             near = {nid: xy for nid, xy in self._neighbours.items() if math.dist(xy, (x, y)) < NEIGHBOUR_RADIUS_M}
-            # the actor is for traffic: robots standing still (parked, charging, not yet started) are obstacles,
-            # which the planner goes round; the actor swung wide into a shelf corner past a parked neighbour
-            if near and any(nid in self._moving_neighbours for nid in near):
+            # the actor is for traffic: a robot not seen moving since it came near (parked, charging, not started yet)
+            # is an obstacle, which the planner goes round; the actor swung wide into a shelf corner past a robot
+            # that had not started. One that moved stays traffic when it stops (two robots face to face in a corridor
+            # both stop: the actor gets them past each other, the planner alone would wait forever)
+            self._traffic = {nid for nid in self._traffic if nid in near} | (self._moving_neighbours & set(near))
+            if near and self._traffic:
                 left, right = self._actor_wheels(near, self.nav.leg.waypoints[0])
                 self.counters.actor_ticks += 1
         return left, right, arrived
