@@ -619,11 +619,15 @@ class AgentCore:
         left, right, arrived = self.nav.follow(x, y, yaw, self.now_s, blocked, people)
         if self.actor is not None and not arrived and self.nav.leg is not None:
             near = {nid: xy for nid, xy in self._neighbours.items() if math.dist(xy, (x, y)) < NEIGHBOUR_RADIUS_M}
-            # the actor is for traffic: a robot not seen moving since it came near (parked, charging, not started yet)
-            # is an obstacle, which the planner goes round; the actor swung wide into a shelf corner past a robot
-            # that had not started. One that moved stays traffic when it stops (two robots face to face in a corridor
-            # both stop: the actor gets them past each other, the planner alone would wait forever)
-            self._traffic = {nid for nid in self._traffic if nid in near} | (self._moving_neighbours & set(near))
+            # the actor is for traffic: a robot seen coming toward us since it came near. One standing (parked,
+            # charging, not started yet) or driving away is an obstacle, which the planner goes round: the actor swung
+            # wide into a shelf corner next to a robot that was starting off the other way. Traffic stays traffic
+            # when it stops (two robots face to face in a corridor both stop: the actor gets them past each other,
+            # the planner alone would wait forever)
+            coming = {nid for nid in self._moving_neighbours & set(near)
+                      if self.vehicle.neighbours[nid].vx_mps * (x - near[nid][0])
+                      + self.vehicle.neighbours[nid].vy_mps * (y - near[nid][1]) > 0}
+            self._traffic = {nid for nid in self._traffic if nid in near} | coming
             if near and self._traffic:
                 left, right = self._actor_wheels(near, self.nav.leg.waypoints[0])
                 self.counters.actor_ticks += 1
