@@ -74,3 +74,20 @@ def fleet(key):
         yield ground, start
         for agent in agents:
             agent.close()
+
+
+@pytest.fixture
+def fleet_factory(tmp_path):
+    """Twin, agents and a GCS as processes (``harness.Fleet``), closed after the test."""
+    from harness import Fleet
+
+    fleets = []
+
+    def make(*args, **kwargs):
+        fleet = Fleet(tmp_path, *args, **kwargs)
+        fleets.append(fleet)
+        return fleet
+
+    yield make
+    for fleet in fleets:
+        fleet.close()

@@ -14,27 +14,13 @@ from ground.fleet_link import CommandFailed
 from models.mavlink_io import mavlink
 from models.mission_items import MissionItem
 
-from harness import Fleet, scenario_file
+from harness import scenario_file
 
 
 def _truth_min_soc(path, robot_id: int) -> float:
     with open(path, "rb") as stream:
         return min(json.loads(m.data)["soc_frac"] for _, _, m in make_reader(stream).iter_messages(
             topics=[f"/truth/battery/{robot_id}"]))
-
-
-@pytest.fixture
-def fleet_factory(tmp_path):
-    fleets = []
-
-    def make(*args, **kwargs) -> Fleet:
-        fleet = Fleet(tmp_path, *args, **kwargs)
-        fleets.append(fleet)
-        return fleet
-
-    yield make
-    for fleet in fleets:
-        fleet.close()
 
 
 def test_five_item_mission_with_pick_up_and_drop_and_no_collision(tmp_path, fleet_factory):

@@ -20,23 +20,9 @@ from ground.replay_read import read_recording
 from models.fleet import AgentMode
 from models.mission_items import MissionItem
 
-from harness import ENV, ROOT, Fleet, scenario_file
+from harness import ENV, ROOT, scenario_file
 
 WAYPOINTS = [(0.9, 0.3), (1.6, 0.3), (2.25, 0.4), (2.8, 0.2), (2.25, 0.4), (1.6, 0.3)]
-
-
-@pytest.fixture
-def fleet_factory(tmp_path):
-    fleets = []
-
-    def make(*args, **kwargs) -> Fleet:
-        fleet = Fleet(tmp_path, *args, **kwargs)
-        fleets.append(fleet)
-        return fleet
-
-    yield make
-    for fleet in fleets:
-        fleet.close()
 
 
 def _wait(condition, timeout_s: float, what: str, step=None) -> None:
