@@ -145,7 +145,8 @@ class AgentCore:
         self._pullover: tuple[float, float] | None = None
         self._yield_to: int | None = None  # the robot we pulled over for
         self._standoff_goal: tuple[int, tuple[float, float]] | None = None  # (charger, where to queue at it)
-        self._traffic: set[int] = set()  # near robots seen moving since they came near
+        self._traffic: set[int] = set()  # near robots seen coming toward us since they came near
+        self._mode_before_lost = AgentMode.IDLE  # the state a lost bridge interrupted
         self._yield_since_s = 0.0
         self._parking: tuple[float, float] | None = None  # where a robot with nothing to do moves out of the way
         self._hold_off_pad: tuple[int, float] | None = None  # (charger, until): a pad we gave up, left to another
@@ -502,7 +503,7 @@ class AgentCore:
     def bridge_back(self, silent_s: float) -> None:
         """Ticks again: carry on from the state the loss interrupted (a command meanwhile wins)."""
         self.vehicle.bridge_ok = True
-        before = getattr(self, "_mode_before_lost", AgentMode.IDLE)
+        before = self._mode_before_lost
         if self.vehicle._mode_before_failsafe == AgentMode.BRIDGE_LOST:
             self.vehicle._mode_before_failsafe = before
         self._say(mavlink.MAV_SEVERITY_NOTICE, f"bridge back after {silent_s:.1f} s")

@@ -35,6 +35,8 @@ Every run's folder is kept under ``runs/bench-chaos/`` for replay (``ground repl
 from __future__ import annotations
 
 import json
+import os
+import select
 import shutil
 import signal
 import socket
@@ -310,7 +312,7 @@ def _replay_attack(out: Path) -> tuple[int, int, int]:
     command = [sys.executable, "-m", "agent", "--id", "1", "--scenario", "warehouse", "--bridge", "none",
                "--gcs", f"udpout:127.0.0.1:{gcs.local_port}", "--key", str(key_path), "--log", "none",
                "--failsafe", "off"]
-    env = dict(__import__("os").environ, PYTHONPATH=str(ROOT))
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
 
     def start():
         return subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=open(out / "agent.log", "a"))
@@ -318,8 +320,6 @@ def _replay_attack(out: Path) -> tuple[int, int, int]:
     def wait_for(predicate, timeout_s: float):
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            import select
-
             select.select([gcs], [], [], 0.1)
             for data, address in gcs.recv_all():
                 for message in codec.parse(data):
