@@ -39,10 +39,12 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--allow-open-key", action="store_true",
                         help="accept a key file that group or others may read (refused by default: `chmod 600` it)")
     parser.add_argument("--insecure", action="store_true", help="no MAVLink signing on the fleet link (prints a warning)")
-    parser.add_argument("--failsafe", choices=["hold", "return", "continue", "off"], default="hold",
-                        help="action when the ground's heartbeat is lost (default: %(default)s)")
-    parser.add_argument("--failsafe-timeout-s", type=cli_args.positive_float, default=5.0,
-                        help="wall-clock seconds without a ground heartbeat before the failsafe acts (default: %(default)s)")
+    parser.add_argument("--failsafe", choices=["hold", "return", "continue", "off"], default=None,
+                        help="action when the ground's heartbeat is lost (parameters FS_GCS_ENABLE, FS_ACTION; "
+                             "default: hold)")
+    parser.add_argument("--failsafe-timeout-s", type=cli_args.positive_float, default=None,
+                        help="wall-clock seconds without a ground heartbeat before the failsafe acts (FS_TIMEOUT; "
+                             "default: 5)")
     parser.add_argument("--models", type=cli_args.existing_dir, default=None,
                         help="folder with pdqn_general.onnx and vit_detector.onnx and their cards "
                              "(default: the models shipped in models/onnx)")
@@ -58,10 +60,15 @@ def _parser() -> argparse.ArgumentParser:
                              "give-way (the baseline), or the shipped MADDPG actor (default: %(default)s)")
     parser.add_argument("--log", type=cli_args.or_none(cli_args.output_file), default=None,
                         help="MCAP log file (default: runs/agent-ID-TIME.mcap; 'none' to log nothing)")
-    parser.add_argument("--charge-target", type=cli_args.fraction, default=0.8,
-                        help="state of charge to charge up to, 0..1 (default: %(default)s, spares the battery)")
-    parser.add_argument("--reserve", type=cli_args.fraction, default=0.10,
-                        help="never plan to arrive at a charger with less than this state of charge (default: %(default)s)")
+    parser.add_argument("--charge-target", type=cli_args.fraction, default=None,
+                        help="state of charge to charge up to, 0..1 (BATT_CHRG_TGT; default: 0.8, spares the battery)")
+    parser.add_argument("--reserve", type=cli_args.fraction, default=None,
+                        help="never plan to arrive at a charger with less than this state of charge (BATT_RESERVE; "
+                             "default: 0.1)")
+    parser.add_argument("--params", default=None,
+                        help="file that keeps the parameters a GCS sets (PARAM_SET) across restarts (default: "
+                             "agent-ID.params.json beside the log; 'none' keeps nothing). A flag given on the command "
+                             "line wins over the file, the file over the defaults")
     parser.add_argument("--state", default=None,
                         help="file that keeps the mission and its progress across restarts (default: agent-ID.state.json "
                              "beside the log; 'none' keeps nothing). Start the agent again with the same --state and "
@@ -74,8 +81,8 @@ def _parser() -> argparse.ArgumentParser:
                              "holds its clock (and the batteries) until the ground has dispatched the fleet")
     parser.add_argument("--stats", type=cli_args.output_file, default=None, help="write tick timing and navigation figures as JSON here on exit")
     parser.add_argument("--telemetry-hz", type=cli_args.positive_float, default=None,
-                        help="rate of every telemetry stream [Hz] (default: SYS_STATUS, BATTERY_STATUS, MISSION_CURRENT "
-                             "1 Hz; LOCAL_POSITION_NED, ATTITUDE 4 Hz); MAV_CMD_SET_MESSAGE_INTERVAL changes them live")
+                        help="rate of every telemetry stream [Hz] (the TELEM_*_HZ parameters; default: status and "
+                             "battery 1 Hz, position and attitude 4 Hz); MAV_CMD_SET_MESSAGE_INTERVAL changes them live")
     parser.add_argument("--probe", action="store_true",
                         help="only check the bridge: answer ticks with zero wheel speeds and print the sensors")
     parser.add_argument("--ticks", type=cli_args.positive_int, default=20, help="with --probe: how many ticks to print (default: %(default)s)")
@@ -104,8 +111,26 @@ def _probe(args, scenario) -> int:
     return 0
 
 
+def _param_overrides(args) -> dict[str, float]:
+    """The parameters the command line sets explicitly (they win over the saved ones)."""
+    out: dict[str, float] = {}
+    if args.failsafe is not None:
+        out["FS_GCS_ENABLE"] = 0.0 if args.failsafe == "off" else 1.0
+        if args.failsafe != "off":
+            out["FS_ACTION"] = {"continue": 0.0, "return": 1.0, "hold": 2.0}[args.failsafe]
+    if args.failsafe_timeout_s is not None:
+        out["FS_TIMEOUT"] = args.failsafe_timeout_s
+    if args.reserve is not None:
+        out["BATT_RESERVE"] = args.reserve * 100.0
+    if args.charge_target is not None:
+        out["BATT_CHRG_TGT"] = args.charge_target * 100.0
+    if args.telemetry_hz is not None:
+        out.update({name: args.telemetry_hz for name in ("TELEM_POS_HZ", "TELEM_ATT_HZ", "TELEM_STAT_HZ", "TELEM_BATT_HZ")})
+    return out
+
+
 def _run(args, scenario) -> int:
-    from agent.vehicle import FailsafeConfig, VehicleEndpoint
+    from agent.vehicle import VehicleEndpoint
     from models.mavlink_io import mavlink
     from models.signing import SigningKey
 
@@ -119,33 +144,33 @@ def _run(args, scenario) -> int:
         return 2
     else:
         key = SigningKey.load(args.key, allow_open_permissions=args.allow_open_key)
-    failsafe = FailsafeConfig(enabled=args.failsafe != "off", timeout_s=args.failsafe_timeout_s,
-                              action=args.failsafe if args.failsafe != "off" else "hold")
-    from models.fleet import DEFAULT_STREAMS_HZ
+    from pathlib import Path
 
-    streams = {msg_id: args.telemetry_hz for msg_id in DEFAULT_STREAMS_HZ} if args.telemetry_hz else None
+    from agent.mission_store import default_state_path, next_free_log
+    from agent.params import ParamTable, default_specs
+
+    wanted_log = None if args.log == "none" else Path(args.log or f"runs/agent-{args.id}-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
+    params_path = None if args.params == "none" else Path(args.params) if args.params else \
+        default_state_path(wanted_log, args.id).with_name(f"agent-{args.id}.params.json")
+    params = ParamTable(default_specs(args.id), params_path, _param_overrides(args))
+    key_path = Path(args.key) if args.key and not args.insecure else None
     if args.bridge != "none":
-        from pathlib import Path
-
         from agent.battery import BatteryConfig
         from agent.runner import run_agent
 
-        from agent.mission_store import default_state_path, next_free_log
-
-        wanted_log = None if args.log == "none" else Path(args.log or f"runs/agent-{args.id}-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
         log = next_free_log(wanted_log) if wanted_log is not None else None  # a restart never overwrites a log
         state = None if args.state == "none" else Path(args.state) if args.state else default_state_path(wanted_log, args.id)
         print(f"agent {args.id}: bridge {args.bridge}, fleet link {args.gcs}"
-              f"{' signed, key ' + key.fingerprint() if key else ' UNSIGNED'}, log {log}, state {state}", file=sys.stderr,
-              flush=True)
-        return run_agent(args.id, scenario, args.bridge, args.gcs, key, failsafe, log, args.models, args.planner,
-                         BatteryConfig(reserve_frac=args.reserve, target_frac=args.charge_target), streams,
-                         args.duration_s, bridge_timeout_s=args.bridge_timeout_s,
+              f"{' signed, key ' + key.fingerprint() if key else ' UNSIGNED'}, log {log}, state {state}, "
+              f"params {params_path}", file=sys.stderr, flush=True)
+        return run_agent(args.id, scenario, args.bridge, args.gcs, key, params, log, args.models, args.planner,
+                         BatteryConfig(), args.duration_s, bridge_timeout_s=args.bridge_timeout_s,
                          stats_path=Path(args.stats) if args.stats else None, perception=args.perception,
-                         controller=args.controller, state_path=state, join_when_armed=args.join_when_armed)
+                         controller=args.controller, state_path=state, join_when_armed=args.join_when_armed,
+                         key_path=key_path)
     started = time.monotonic()
     told_no_bridge = False
-    with VehicleEndpoint(args.id, scenario, args.gcs, key, failsafe, streams) as vehicle:
+    with VehicleEndpoint(args.id, scenario, args.gcs, key, params=params, key_path=key_path) as vehicle:
         start = scenario.robot(args.id).start
         vehicle.state.x_m, vehicle.state.y_m, vehicle.state.yaw_rad = start.x_m, start.y_m, start.yaw_rad
         print(f"agent {args.id}: fleet link to {args.gcs}{' signed, key ' + key.fingerprint() if key else ' UNSIGNED'}; "

@@ -11,11 +11,14 @@
 | DOCKING | fine approach onto the pad | CHARGING |
 | CHARGING | stopped on the pad until the charge reaches the target | RESUMING (a mission was interrupted), NAVIGATING (the item was a charge stop), READY |
 | RESUMING | leg back to the interrupted item | NAVIGATING |
+| PAUSED | mode HOLD (or DO_PAUSE_CONTINUE): wheels stopped, the mission kept; charges if it must | NAVIGATING (mode AUTO resumes at the current item), RETURNING |
 | FAILSAFE_HOLD | link lost (action hold) or commanded: wheels stopped | the state before, when the link is back |
 | DEPLETED | battery flat: nothing moves | (never) |
 
-Every transition goes out as ``STATUSTEXT`` and in the heartbeat's ``custom_mode``
-(``VehicleEndpoint.set_mode``) and into the MCAP log. ``MISSION_ITEM_REACHED`` is sent
+Every transition goes out as ``STATUSTEXT``, as the heartbeat's Rover mode and the
+``AGENT_MODE`` named value (``VehicleEndpoint.set_mode``, ``models.fleet``) and into the MCAP
+log. The parameters a GCS sets (``agent.params``: cruise speed, battery reserve and charge
+target, stop and yield distances) take effect on the next tick. ``MISSION_ITEM_REACHED`` is sent
 when an item is *done* (after its service time or its gripper ACK) and ``MISSION_CURRENT``
 then names the next one.
 
@@ -58,7 +61,7 @@ from agent.vehicle import VehicleEndpoint
 
 DOCK_TOLERANCE_M = 0.012
 STANDOFF_M = 0.16
-YIELD_DISTANCE_M = 0.30
+YIELD_DISTANCE_M = 0.30  # the AVOID_YIELD_M parameter's default
 NEIGHBOUR_RADIUS_M = 0.6
 GRIPPER_WAIT_S = 1.0
 GRIPPER_TRIES = 2  # resend a gripper command that got no answer this many times
@@ -84,7 +87,7 @@ DOCK_GIVE_UP_S = 12.0  # a fine approach that has not reached the pad by then ba
 # waiting for the ground), holding (failsafe) and waiting, as well as at work. Not on a pad (the queue's business),
 # and not flat or without a bridge.
 EVADE_MODES = (AgentMode.IDLE, AgentMode.READY, AgentMode.NAVIGATING, AgentMode.SERVICING, AgentMode.RETURNING,
-               AgentMode.RESUMING, AgentMode.FAILSAFE_HOLD)
+               AgentMode.RESUMING, AgentMode.FAILSAFE_HOLD, AgentMode.PAUSED)
 CLOCK_JUMP_BACK_S = 0.5  # the bridge's time went back this much: a restarted twin
 YIELD_HOLD_EXTRA_M = 0.15  # stay pulled over while the robot we yield to is this much farther than YIELD_DISTANCE_M
 YIELD_HOLD_MAX_S = 30.0  # ... but not longer than this (it may have parked for good)
@@ -132,6 +135,8 @@ class AgentCore:
         self.pose = (self.robot.start.x_m, self.robot.start.y_m, self.robot.start.yaw_rad)
         self._phase_started_s = 0.0
         self._charger: int | None = None  # index of the charger being used
+        self._yield_m = YIELD_DISTANCE_M
+        self._apply_params()
         self._charge_target = self.battery.config.target_frac
         self._resume_item: int | None = None
         self._after_charge: str = "ready"  # "resume", "next", "ready", "hold"
@@ -571,9 +576,21 @@ class AgentCore:
                 self.nav.leg = None
             elif name == "failsafe" and value == 1.0:  # return
                 self._go_charge(self._home_index(), self.battery.config.target_frac, after="hold", why="link lost")
-            elif name == "set_mode":
+            elif name in ("set_mode", "manual", "hold"):
                 self.nav.leg = None
+                self._parking = None
+            elif name == "param":
+                self._apply_params()
         self.vehicle.requests.clear()
+
+    def _apply_params(self) -> None:
+        """Take the run-time settings from the vehicle's parameters (``agent.params``)."""
+        params = self.vehicle.params
+        self.nav.speed_frac = min(1.0, params["CRUISE_SPEED"] / EPUCK.max_speed_mps)
+        self.battery.config.reserve_frac = params["BATT_RESERVE"] / 100.0
+        self.battery.config.target_frac = params["BATT_CHRG_TGT"] / 100.0
+        self.memory.stop_m = params["AVOID_STOP_M"]
+        self._yield_m = params["AVOID_YIELD_M"]
 
     def _go_charge(self, index: int, target: float, after: str, why: str) -> None:
         self._charger = index
@@ -656,10 +673,10 @@ class AgentCore:
         Returns True while yielding (the caller then uses ``self._yield_command``).
         """
         others = {nid: xy for nid, xy in self._neighbours.items()  # a parked or charging robot is an obstacle, not traffic
-                  if nid < self.robot.id and nid in self._moving_neighbours and math.dist(xy, (x, y)) < YIELD_DISTANCE_M}
+                  if nid < self.robot.id and nid in self._moving_neighbours and math.dist(xy, (x, y)) < self._yield_m}
         held = self._yield_to
         if (not others and self._pullover is not None and held in self._neighbours
-                and math.dist(self._neighbours[held], (x, y)) < YIELD_DISTANCE_M + YIELD_HOLD_EXTRA_M
+                and math.dist(self._neighbours[held], (x, y)) < self._yield_m + YIELD_HOLD_EXTRA_M
                 and self.now_s - self._yield_since_s < YIELD_HOLD_MAX_S):
             # the robot we pulled over for may stop to replan round us: stay aside until it has gone by (it
             # used to count as parked the moment it stopped, we pulled back into its way, and both waited forever)
@@ -702,7 +719,7 @@ class AgentCore:
             for nid, (nx, ny) in self._neighbours.items():
                 n = self.vehicle.neighbours[nid]
                 d = math.dist((nx, ny), (x, y))
-                if nid in self._moving_neighbours and d < YIELD_DISTANCE_M and n.vx_mps * (x - nx) + n.vy_mps * (y - ny) > 0:
+                if nid in self._moving_neighbours and d < self._yield_m and n.vx_mps * (x - nx) + n.vy_mps * (y - ny) > 0:
                     coming[nid] = (nx, ny)
             if coming:
                 nid = min(coming, key=lambda k: math.dist(coming[k], (x, y)))
@@ -760,7 +777,15 @@ class AgentCore:
                     # waiting here much longer would leave too little to outwait a queue at the pad: charge now
                     self._go_charge(nearest, self.battery.config.target_frac, after="ready", why="idle, battery low")
             return 0.0, 0.0, None
-        if mode in (AgentMode.BOOT, AgentMode.IDLE, AgentMode.READY, AgentMode.FAILSAFE_HOLD, AgentMode.DEPLETED):
+        if mode == AgentMode.PAUSED and self.vehicle.state.armed and math.isfinite(self.battery.soc_frac) \
+                and self._pad_under_us() is None and self.now_s - self._phase_started_s > IDLE_SETTLE_S:
+            nearest = min(range(len(self.scenario.chargers)),
+                          key=lambda i: self.battery.distance_m((x, y), self._charger_xy(i)))
+            if self._idle_needs_charge(nearest):  # holding longer would strand it: as a battery failsafe would
+                self._go_charge(nearest, self.battery.config.target_frac, after="ready", why="holding, battery low")
+            return 0.0, 0.0, None
+        if mode in (AgentMode.BOOT, AgentMode.IDLE, AgentMode.READY, AgentMode.FAILSAFE_HOLD, AgentMode.DEPLETED,
+                    AgentMode.PAUSED):
             return 0.0, 0.0, None
         if mode == AgentMode.NAVIGATING:
             if mission.current >= len(items):

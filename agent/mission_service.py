@@ -13,6 +13,11 @@ Download: ``MISSION_REQUEST_LIST`` -> ``MISSION_COUNT`` -> ``MISSION_REQUEST_INT
 legacy ``MISSION_REQUEST``, answered with ``MISSION_ITEM``) -> ``MISSION_ITEM_INT`` ...
 -> the GCS's ``MISSION_ACK``. The service is independent of the planner: it holds the
 items and the current index, and the navigation core reads them.
+
+Numbering, as ArduPilot's (``models.fleet``): on the wire item 0 is home, so an upload of
+n + 1 items carries the mission in items 1..n (item 0 is taken as sent, never checked or
+run: GCSs fill it with their idea of home) and a download's item 0 is the robot's home.
+Inside, ``items[k]`` is wire item k + 1; ``current``, ``reached`` and ``failed`` count from 0.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
+from models.fleet import WIRE_SEQ_OFFSET
 from models.mavlink_io import MissionAck, MissionCount, mavlink
 from models.mission_items import MissionItem, check_item
 from models.scenario import Scenario
@@ -41,11 +47,14 @@ class _Upload:
     items: list[MissionItem] = field(default_factory=list)
     last_request_s: float = 0.0
     retries: int = 0
+    received: int = 0  # items in so far, home included (the next seq to ask for)
 
 
 class MissionService:
-    def __init__(self, scenario: Scenario, robot_id: int, send: Sender, say: Say) -> None:
+    def __init__(self, scenario: Scenario, robot_id: int, send: Sender, say: Say,
+                 home: Callable[[], MissionItem] | None = None) -> None:
         self.scenario = scenario
+        self.home = home or (lambda: MissionItem.waypoint(*scenario.robot(robot_id).start.xy))
         self.robot_id = robot_id
         self.send = send
         self.say = say
@@ -97,12 +106,12 @@ class MissionService:
             self._ack(partner, mavlink.MAV_MISSION_DENIED)
             self.say(mavlink.MAV_SEVERITY_WARNING, f"mission upload from {partner[0]} denied: busy with {self._upload.partner[0]}")
             return
-        if message.count == 0:
+        if message.count <= WIRE_SEQ_OFFSET:  # nothing, or home alone: clear
             self._upload = None
             self._replace([])
             self._ack(partner, mavlink.MAV_MISSION_ACCEPTED)
             return
-        if message.count > MAX_ITEMS:
+        if message.count > MAX_ITEMS + WIRE_SEQ_OFFSET:
             self._ack(partner, mavlink.MAV_MISSION_NO_SPACE)
             self.say(mavlink.MAV_SEVERITY_ERROR, f"mission of {message.count} items refused: at most {MAX_ITEMS}")
             return
@@ -123,24 +132,29 @@ class MissionService:
             if done and done[0] == self._partner(message) and message.seq == done[1]:
                 self._ack(done[0], done[2])  # our ACK was lost and the GCS sent that item again
             return  # otherwise a stray item (another GCS, or a late duplicate): ignore
-        expected = len(upload.items)
+        expected = upload.received
         if message.seq != expected:
             # out of order or duplicate: drop it and ask for the one we need
             if message.seq > expected:
                 self._request(expected, now)
             return
-        item = MissionItem.from_wire(message)
-        result, reason = check_item(item, self.scenario, self.robot_id)
-        if result != mavlink.MAV_MISSION_ACCEPTED:
-            self._upload = None
-            self._finished = (upload.partner, message.seq, result)
-            self.say(mavlink.MAV_SEVERITY_ERROR, f"mission item {message.seq} rejected: {reason}")
-            self._ack(upload.partner, result)
-            return
-        upload.items.append(item)
+        if message.seq >= WIRE_SEQ_OFFSET:  # item 0 is home: taken, not used
+            try:
+                item = MissionItem.from_wire(message, self.scenario.origin)
+                result, reason = check_item(item, self.scenario, self.robot_id)
+            except ValueError as error:
+                result, reason = mavlink.MAV_MISSION_UNSUPPORTED_FRAME, str(error)
+            if result != mavlink.MAV_MISSION_ACCEPTED:
+                self._upload = None
+                self._finished = (upload.partner, message.seq, result)
+                self.say(mavlink.MAV_SEVERITY_ERROR, f"mission item {message.seq} rejected: {reason}")
+                self._ack(upload.partner, result)
+                return
+            upload.items.append(item)
+        upload.received += 1
         upload.retries = 0
-        if len(upload.items) < upload.count:
-            self._request(len(upload.items), now)
+        if upload.received < upload.count:
+            self._request(upload.received, now)
             return
         self._upload = None
         self._finished = (upload.partner, upload.count - 1, mavlink.MAV_MISSION_ACCEPTED)
@@ -173,24 +187,26 @@ class MissionService:
 
     def _on_request_list(self, message, now: float) -> None:
         partner = self._partner(message)
-        self.send(MissionCount(partner[0], partner[1], len(self.items), MISSION_TYPE, self.mission_id))
+        count = len(self.items) + WIRE_SEQ_OFFSET if self.items else 0
+        self.send(MissionCount(partner[0], partner[1], count, MISSION_TYPE, self.mission_id))
 
     def _on_request(self, message, now: float) -> None:
         partner = self._partner(message)
-        if not 0 <= message.seq < len(self.items):
+        seq = message.seq
+        if not 0 <= seq < len(self.items) + WIRE_SEQ_OFFSET or not self.items:
             self._ack(partner, mavlink.MAV_MISSION_INVALID_SEQUENCE)
             return
-        item = self.items[message.seq]
-        if message.get_type() == "MISSION_REQUEST_INT":
-            wire = item.to_wire(partner[0], partner[1], message.seq, MISSION_TYPE)
-        else:  # legacy: float coordinates, local frame in metres
-            from models.frames import world_to_ned
-
-            north, east, _ = world_to_ned(item.x_m, item.y_m)
+        item = self.items[seq - WIRE_SEQ_OFFSET] if seq >= WIRE_SEQ_OFFSET else self.home()
+        wire = item.to_wire(partner[0], partner[1], seq, MISSION_TYPE, self.scenario.origin)
+        if message.get_type() == "MISSION_REQUEST":  # legacy: float coordinates (degrees, or metres NED)
+            if item.is_global:
+                x, y = wire.x / 1e7, wire.y / 1e7
+            else:
+                x, y = wire.x / 1e4, wire.y / 1e4
             wire = mavlink.MAVLink_mission_item_message(
-                partner[0], partner[1], message.seq, item.frame, item.command, int(message.seq == self.current),
-                item.autocontinue, item.param1, item.param2, item.param3, item.param4, north, east, 0.0, MISSION_TYPE)
-        wire.current = int(message.seq == self.current)
+                partner[0], partner[1], seq, item.frame, item.command, 0, item.autocontinue, item.param1,
+                item.param2, item.param3, item.param4, x, y, item.alt_m, MISSION_TYPE)
+        wire.current = int(seq == self.current + WIRE_SEQ_OFFSET)
         self.send(wire)
 
     def _on_clear(self, message, now: float) -> None:
@@ -200,7 +216,8 @@ class MissionService:
         self.say(mavlink.MAV_SEVERITY_INFO, "mission cleared")
 
     def _on_set_current(self, message, now: float) -> None:
-        self.set_current(message.seq)
+        if message.seq >= WIRE_SEQ_OFFSET:
+            self.set_current(message.seq - WIRE_SEQ_OFFSET)
 
     # -- called by the vehicle and the navigation core ------------------------------------
 
@@ -218,7 +235,7 @@ class MissionService:
         if seq == self.current and self.current < len(self.items):
             self.current += 1
         self._changed()
-        self.send(mavlink.MAVLink_mission_item_reached_message(seq))
+        self.send(mavlink.MAVLink_mission_item_reached_message(seq + WIRE_SEQ_OFFSET))
         self.send(self.current_message())
 
     def give_up(self, seqs: list[int]) -> None:
@@ -228,17 +245,19 @@ class MissionService:
         self._changed()
         self.send(self.current_message())
 
-    def current_message(self, state: int | None = None):
+    def current_message(self, paused: bool = False):
+        """``MISSION_CURRENT``: seq in wire numbering (the last item once complete; 0 without a mission),
+        total = the mission's items (home not counted, as the spec says), and its state."""
         from models.mavlink_io import MissionCurrent
 
-        if state is None:
-            if not self.items:
-                state = mavlink.MISSION_STATE_NO_MISSION
-            elif self.current >= len(self.items):
-                state = mavlink.MISSION_STATE_COMPLETE
-            else:
-                state = mavlink.MISSION_STATE_ACTIVE
-        return MissionCurrent(min(self.current, max(len(self.items) - 1, 0)), len(self.items), state, 0, self.mission_id)
+        if not self.items:
+            state = mavlink.MISSION_STATE_NO_MISSION
+        elif self.current >= len(self.items):
+            state = mavlink.MISSION_STATE_COMPLETE
+        else:
+            state = mavlink.MISSION_STATE_PAUSED if paused else mavlink.MISSION_STATE_ACTIVE
+        seq = min(self.current, len(self.items) - 1) + WIRE_SEQ_OFFSET if self.items else 0
+        return MissionCurrent(seq, len(self.items), state, 0, self.mission_id)
 
     def poll(self, now_s: float | None = None) -> None:
         """Drive the upload's timeouts and retries."""
@@ -250,13 +269,13 @@ class MissionService:
             return
         if upload.retries >= MAX_RETRIES:
             self._upload = None
-            self._finished = (upload.partner, len(upload.items) - 1, mavlink.MAV_MISSION_OPERATION_CANCELLED)
+            self._finished = (upload.partner, upload.received - 1, mavlink.MAV_MISSION_OPERATION_CANCELLED)
             self._ack(upload.partner, mavlink.MAV_MISSION_OPERATION_CANCELLED)
             self.say(mavlink.MAV_SEVERITY_WARNING,
-                     f"mission upload cancelled: item {len(upload.items)} not received after {MAX_RETRIES} retries")
+                     f"mission upload cancelled: item {upload.received} not received after {MAX_RETRIES} retries")
             return
         upload.retries += 1
-        self._request(len(upload.items), now)
+        self._request(upload.received, now)
 
     @property
     def uploading(self) -> bool:

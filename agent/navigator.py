@@ -98,6 +98,7 @@ class Navigator:
         self.leg: Leg | None = None
         self._last_replan_s = -math.inf
         self.planning_s = 0.0  # wall seconds spent planning (for the tick-time split)
+        self.speed_frac = 0.85  # of top speed when cruising (the CRUISE_SPEED parameter)
         self.on_event = lambda text: None
 
     # -- planning ----------------------------------------------------------------------
@@ -296,8 +297,8 @@ class Navigator:
             leg.waypoints.pop(0)  # corners are reached, not cut: the map is inflated by only 5 mm past the body
         tx, ty = leg.waypoints[0]
         final = len(leg.waypoints) == 1
-        left, right = steer_to(x_m, y_m, yaw_rad, tx, ty, slow_within_m=0.05 if final else 0.02,
-                               turn_in_place_rad=0.35)
+        left, right = steer_to(x_m, y_m, yaw_rad, tx, ty, speed_frac=self.speed_frac,
+                               slow_within_m=0.05 if final else 0.02, turn_in_place_rad=0.35)
         return left, right, False
 
     @property

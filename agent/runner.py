@@ -30,7 +30,8 @@ from agent.battery import BatteryConfig
 from agent.core import AgentCore
 from agent.mission_store import MissionStore, SavedMission
 from agent.telemetry_log import AgentLog
-from agent.vehicle import FailsafeConfig, VehicleEndpoint
+from agent.params import ParamTable
+from agent.vehicle import VehicleEndpoint
 
 
 def load_planner(models_dir: str | None, planner: str):
@@ -119,13 +120,15 @@ def _restore(store: MissionStore, vehicle: VehicleEndpoint, core: AgentCore) -> 
               f"of {len(saved.items)}, {done} done{', carrying' if saved.carrying else ''}")
 
 
-def run_agent(robot_id: int, scenario: Scenario, bridge_url: str, gcs_url: str, key, failsafe: FailsafeConfig,
+def run_agent(robot_id: int, scenario: Scenario, bridge_url: str, gcs_url: str, key, params: ParamTable,
               log_path: Path | None, models_dir: str | None = None, planner: str = "pdqn",
-              battery: BatteryConfig | None = None, streams_hz=None, duration_s: float | None = None,
+              battery: BatteryConfig | None = None, duration_s: float | None = None,
               bridge_timeout_s: float = 120.0, stats_path: Path | None = None, perception: str = "vit",
-              controller: str = "maddpg", state_path: Path | None = None, join_when_armed: bool = False) -> int:
+              controller: str = "maddpg", state_path: Path | None = None, join_when_armed: bool = False,
+              key_path: Path | None = None) -> int:
     """Run the agent until SIGTERM/SIGINT, ``duration_s`` or a bridge lost for ``bridge_timeout_s``;
-    the exit status (0, or ``EXIT_BRIDGE_LOST``)."""
+    the exit status (0, or ``EXIT_BRIDGE_LOST``). ``params`` are its run-time settings (``agent.params``;
+    the battery's reserve and charge target among them, over ``battery``'s)."""
     stop = {"now": False}
 
     def _stop(signum, frame):  # noqa: ARG001
@@ -140,7 +143,7 @@ def run_agent(robot_id: int, scenario: Scenario, bridge_url: str, gcs_url: str, 
     log = AgentLog(log_path, robot_id) if log_path else None
     started = time.monotonic()
     try:
-        with VehicleEndpoint(robot_id, scenario, gcs_url, key, failsafe, streams_hz) as vehicle, \
+        with VehicleEndpoint(robot_id, scenario, gcs_url, key, params=params, key_path=key_path) as vehicle, \
                 BridgeClient(bridge_url, robot_id) as bridge:
             if log is not None:
                 vehicle.log_hook = log.mavlink

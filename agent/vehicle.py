@@ -27,24 +27,44 @@ back. Both are reported by ``STATUSTEXT``.
 
 from __future__ import annotations
 
+import importlib.metadata
 import math
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
-from models.fleet import (AGENT_COMPONENT_ID, COMMANDABLE_MODES, DEFAULT_STREAMS_HZ, GCS_SYSTEM_ID, AgentMode,
-                          base_mode, system_status)
+from models.fleet import (AGENT_COMPONENT_ID, AGENT_MODE_VALUE_NAME, COMMANDABLE_ROVER_MODES, DEFAULT_STREAMS_HZ,
+                          GCS_SYSTEM_ID, WIRE_SEQ_OFFSET, AgentMode, RoverMode, base_mode, rover_mode, system_status)
 from models.frames import world_to_ned, yaw_world_to_ned
-from models.mavlink_io import MavCodec, UdpEndpoint, mavlink
+from models.errors import ConfigError
+from models.mavlink_io import MavCodec, ProtocolVersion, UdpEndpoint, mavlink
+from models.mission_items import MissionItem
 from models.scenario import Scenario
 from models.signing import SigningKey
 
 from agent.mission_service import MissionService
+from agent.params import ParamService, ParamTable, default_specs
+from agent.signing_setup import handle_setup_signing
 
 FORCE_DISARM = 21196
 STATUSTEXT_LEN = 50
 REJECTION_REPORT_PERIOD_S = 5.0
 RETRANSMIT_WINDOW_S = 5.0
 FAILSAFE_ACTIONS = ("hold", "return", "continue")
+FAILSAFE_ACTION_OF_PARAM = {0: "continue", 1: "return", 2: "hold"}  # FS_ACTION, ArduRover's numbering
+# Which telemetry each TELEM_*_HZ parameter paces.
+TELEMETRY_PARAMS = {
+    "TELEM_POS_HZ": (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT),
+    "TELEM_ATT_HZ": (mavlink.MAVLINK_MSG_ID_ATTITUDE,),
+    "TELEM_STAT_HZ": (mavlink.MAVLINK_MSG_ID_SYS_STATUS, mavlink.MAVLINK_MSG_ID_MISSION_CURRENT,
+                      mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, mavlink.MAVLINK_MSG_ID_GPS_RAW_INT),
+    "TELEM_BATT_HZ": (mavlink.MAVLINK_MSG_ID_BATTERY_STATUS,),
+}
+try:  # AUTOPILOT_VERSION.flight_sw_version: the installed package's version (pyproject.toml)
+    PROJECT_VERSION = importlib.metadata.version("epuck-fleet")
+except importlib.metadata.PackageNotFoundError:  # run from a source tree that was never installed
+    PROJECT_VERSION = "0.0.0"
+FIRMWARE_VERSION_TYPE_OFFICIAL = 255
 
 
 @dataclass
@@ -52,6 +72,32 @@ class FailsafeConfig:
     enabled: bool = True
     timeout_s: float = 5.0  # [s] wall clock without a ground heartbeat
     action: str = "hold"
+
+
+# REQUEST_DATA_STREAM's groups, as ArduPilot fills them.
+DATA_STREAM_GROUPS = {
+    mavlink.MAV_DATA_STREAM_POSITION: (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT),
+    mavlink.MAV_DATA_STREAM_EXTENDED_STATUS: (mavlink.MAVLINK_MSG_ID_SYS_STATUS, mavlink.MAVLINK_MSG_ID_MISSION_CURRENT,
+                                              mavlink.MAVLINK_MSG_ID_GPS_RAW_INT, mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE),
+    mavlink.MAV_DATA_STREAM_EXTRA1: (mavlink.MAVLINK_MSG_ID_ATTITUDE,),
+    mavlink.MAV_DATA_STREAM_EXTRA3: (mavlink.MAVLINK_MSG_ID_BATTERY_STATUS,),
+}
+
+
+def param_overrides(failsafe: FailsafeConfig | None, streams_hz: dict[int, float] | None) -> dict[str, float]:
+    """The parameter values that a ``FailsafeConfig`` and per-stream rates stand for."""
+    out: dict[str, float] = {}
+    if failsafe is not None:
+        if failsafe.action not in FAILSAFE_ACTIONS:
+            raise ConfigError(f"failsafe action {failsafe.action!r}: use one of {', '.join(FAILSAFE_ACTIONS)}")
+        out["FS_GCS_ENABLE"] = 1.0 if failsafe.enabled else 0.0
+        out["FS_ACTION"] = float({v: k for k, v in FAILSAFE_ACTION_OF_PARAM.items()}[failsafe.action])
+        out["FS_TIMEOUT"] = failsafe.timeout_s
+    for name, msg_ids in TELEMETRY_PARAMS.items():
+        rates = {streams_hz[m] for m in msg_ids if streams_hz and m in streams_hz}
+        if rates:
+            out[name] = max(rates)
+    return out
 
 
 @dataclass
@@ -99,26 +145,30 @@ class VehicleEndpoint:
     """One robot's MAVLink vehicle. Call ``poll()`` often; ``close()`` is safe to call twice."""
 
     def __init__(self, robot_id: int, scenario: Scenario, gcs_url: str, key: SigningKey | None,
-                 failsafe: FailsafeConfig | None = None, streams_hz: dict[int, float] | None = None) -> None:
+                 failsafe: FailsafeConfig | None = None, streams_hz: dict[int, float] | None = None,
+                 params: ParamTable | None = None, key_path: Path | None = None) -> None:
+        """``params`` holds the run-time settings (``agent.params``); without one, a table that keeps
+        nothing is made from ``failsafe`` and ``streams_hz``. ``key_path`` is where a key changed by
+        ``SETUP_SIGNING`` is saved (the agent's ``--key`` file)."""
         if robot_id not in [r.id for r in scenario.robots]:
-            from models.errors import ConfigError
-
             raise ConfigError(f"robot {robot_id} is not in scenario {scenario.name}")
         self.robot_id = robot_id
         self.scenario = scenario
-        self.failsafe = failsafe or FailsafeConfig()
-        if self.failsafe.action not in FAILSAFE_ACTIONS:
-            from models.errors import ConfigError
-
-            raise ConfigError(f"failsafe action {self.failsafe.action!r}: use one of {', '.join(FAILSAFE_ACTIONS)}")
+        if params is None:
+            params = ParamTable(default_specs(robot_id), None, param_overrides(failsafe, streams_hz))
+        self.params = params
+        self.param_service = ParamService(params, self._send, self.statustext, system_id=robot_id)
+        self.failsafe = FailsafeConfig()
         self.endpoint = UdpEndpoint(gcs_url)
         self.codec = MavCodec(robot_id, AGENT_COMPONENT_ID, key, link_id=robot_id)
+        self.key_path = key_path
         self.state = VehicleState()
         self.counters = LinkCounters()
         self.neighbours: dict[int, Neighbour] = {}
-        self.mission = MissionService(scenario, robot_id, self._send, self.statustext)
+        self.home_charger = [c.id for c in scenario.chargers].index(scenario.robot(robot_id).home_charger)
+        self.mission = MissionService(scenario, robot_id, self._send, self.statustext, home=self._home_item)
         self.requests: list[tuple[str, float]] = []  # for the navigation core: ("mission_start"|"rtl"|..., param)
-        self._interval_s = {msg_id: 1.0 / hz for msg_id, hz in (streams_hz or DEFAULT_STREAMS_HZ).items()}
+        self._interval_s = {msg_id: 1.0 / hz if hz > 0 else math.inf for msg_id, hz in DEFAULT_STREAMS_HZ.items()}
         self._default_interval_s = dict(self._interval_s)
         self._due_s = {msg_id: 0.0 for msg_id in self._interval_s}
         self._next_heartbeat_s = 0.0
@@ -135,6 +185,25 @@ class VehicleEndpoint:
         self._bridge_lost_wall_s = 0.0
         self.log_hook = None  # called as log_hook("tx" | "rx", message) for every MAVLink message
         self._closed = False
+        params.on_change(self._apply_param)
+        for name in params.names:
+            self._apply_param(name, params[name], announce=False)
+
+    def _apply_param(self, name: str, value, announce: bool = True) -> None:
+        """A parameter took a new value: the settings the link itself uses follow it at once."""
+        if name == "FS_GCS_ENABLE":
+            self.failsafe.enabled = bool(value)
+        elif name == "FS_ACTION":
+            self.failsafe.action = FAILSAFE_ACTION_OF_PARAM[int(value)]
+        elif name == "FS_TIMEOUT":
+            self.failsafe.timeout_s = float(value)
+        elif name in TELEMETRY_PARAMS:
+            for msg_id in TELEMETRY_PARAMS[name]:
+                self._interval_s[msg_id] = 1.0 / value if value > 0 else math.inf
+                self._default_interval_s[msg_id] = self._interval_s[msg_id]
+                self._due_s[msg_id] = 0.0
+        if announce:
+            self.requests.append(("param", 0.0))  # the core re-reads the ones it uses
 
     # -- sending ----------------------------------------------------------------------
 
@@ -170,19 +239,57 @@ class VehicleEndpoint:
 
     def _heartbeat(self):
         s = self.state
-        return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GROUND_ROVER, mavlink.MAV_AUTOPILOT_GENERIC,
-                                                 base_mode(s.armed, s.mode), int(s.mode), system_status(s.mode), 3)
+        return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GROUND_ROVER, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                                 base_mode(s.armed, s.mode), int(rover_mode(s.mode)),
+                                                 system_status(s.mode), 3)
 
     def _send_heartbeat(self) -> None:
+        """The heartbeat, and just before it the agent's finer state (``models.fleet``: ``AGENT_MODE``)."""
+        self._send(mavlink.MAVLink_named_value_int_message(self.state.time_boot_ms & 0xFFFFFFFF,
+                                                           AGENT_MODE_VALUE_NAME.encode(), int(self.state.mode)))
         self._send(self._heartbeat())
+
+    @property
+    def home_xy(self) -> tuple[float, float]:
+        pose = self.scenario.chargers[self.home_charger].pose
+        return pose.x_m, pose.y_m
+
+    def _home_position(self):
+        x, y = self.home_xy
+        lat, lon = self.scenario.origin.to_global_e7(x, y)
+        north, east, down = world_to_ned(x, y, 0.0)
+        yaw = yaw_world_to_ned(self.scenario.chargers[self.home_charger].pose.yaw_rad)
+        q = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+        return mavlink.MAVLink_home_position_message(lat, lon, int(self.scenario.origin.alt_m * 1000), north, east, down, q,
+                                                     0.0, 0.0, 0.0, (self.state.time_boot_ms * 1000) & (2**64 - 1))
 
     def _telemetry(self, msg_id: int):
         s = self.state
         north, east, down = world_to_ned(s.x_m, s.y_m, 0.0)
         vn, ve, _ = world_to_ned(s.vx_mps, s.vy_mps, 0.0)
         boot_ms = s.time_boot_ms & 0xFFFFFFFF
+        origin = self.scenario.origin
         if msg_id == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
             return mavlink.MAVLink_local_position_ned_message(boot_ms, north, east, down, vn, ve, 0.0)
+        if msg_id == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            lat, lon = origin.to_global_e7(s.x_m, s.y_m)
+            heading = math.degrees(yaw_world_to_ned(s.yaw_rad)) % 360.0
+            return mavlink.MAVLink_global_position_int_message(boot_ms, lat, lon, int(origin.alt_m * 1000), 0,
+                                                               int(round(vn * 100)), int(round(ve * 100)), 0,
+                                                               int(round(heading * 100)) % 36000)
+        if msg_id == mavlink.MAVLINK_MSG_ID_GPS_RAW_INT:
+            # No GNSS on an e-puck: the arena's own positioning (the twin; a tracking system on a real
+            # robot) reported as an RTK-fixed receiver, so that GCSs show the position and allow arming.
+            lat, lon = origin.to_global_e7(s.x_m, s.y_m)
+            speed = math.hypot(s.vx_mps, s.vy_mps)
+            course = math.degrees(math.atan2(ve, vn)) % 360.0 if speed > 0.005 else 0.0
+            return mavlink.MAVLink_gps_raw_int_message(
+                (s.time_boot_ms * 1000) & (2**64 - 1), mavlink.GPS_FIX_TYPE_RTK_FIXED, lat, lon, int(origin.alt_m * 1000),
+                10, 10, int(round(speed * 100)), int(round(course * 100)) % 36000, 255)
+        if msg_id == mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+            return mavlink.MAVLink_extended_sys_state_message(mavlink.MAV_VTOL_STATE_UNDEFINED, mavlink.MAV_LANDED_STATE_ON_GROUND)
+        if msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
+            return self._home_position()
         if msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE:
             return mavlink.MAVLink_attitude_message(boot_ms, 0.0, 0.0, yaw_world_to_ned(s.yaw_rad), 0.0, 0.0, -s.yaw_rate_radps)
         if msg_id == mavlink.MAVLINK_MSG_ID_BATTERY_STATUS:
@@ -193,23 +300,46 @@ class VehicleEndpoint:
                 -1 if math.isnan(s.energy_consumed_j) else int(s.energy_consumed_j / 100),
                 -1 if math.isnan(s.remaining_frac) else int(round(s.remaining_frac * 100)), 0, s.charge_state)
         if msg_id == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
-            sensors = mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
-            healthy = sensors if self.bridge_ok else 0  # no bridge: neither the motors nor the battery are known
+            present, healthy = self._sensor_bits()
             stats = self.codec.signing_stats
             return mavlink.MAVLink_sys_status_message(
-                sensors, sensors, healthy, 0, 65535 if math.isnan(s.voltage_v) else int(s.voltage_v * 1000),
+                present, present, healthy, 0, 65535 if math.isnan(s.voltage_v) else int(s.voltage_v * 1000),
                 -1 if math.isnan(s.current_a) else int(s.current_a * 100),
                 -1 if math.isnan(s.remaining_frac) else int(round(s.remaining_frac * 100)),
                 0, min(65535, self.codec.bad_messages + stats.rejected), 0, 0, 0, 0)
         if msg_id == mavlink.MAVLINK_MSG_ID_MISSION_CURRENT:
-            return self.mission.current_message()
+            paused = s.mode in (AgentMode.PAUSED, AgentMode.FAILSAFE_HOLD, AgentMode.BRIDGE_LOST)
+            return self.mission.current_message(paused=paused)
         if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
             return self._heartbeat()
         if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            caps = (mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-                    | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
-            return mavlink.MAVLink_autopilot_version_message(caps, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.robot_id)
+            return self._autopilot_version()
+        if msg_id == ProtocolVersion.id:
+            return ProtocolVersion(200, 100, 200, [0] * 8, [0] * 8)
         return None
+
+    def _sensor_bits(self) -> tuple[int, int]:
+        """``SYS_STATUS`` sensors present/enabled and healthy: what this robot has and nothing else
+        (a set bit the vehicle cannot back, such as a geofence, reads as a failure on a GCS). Positioning
+        comes from the arena (reported as GPS), the IR ring is the proximity sensor; no bridge, and none of
+        them are known."""
+        present = (mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+                   | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_SENSOR_PROXIMITY
+                   | mavlink.MAV_SYS_STATUS_AHRS)
+        healthy = present if self.bridge_ok else 0
+        if self.bridge_ok and self.state.mode == AgentMode.DEPLETED:
+            healthy &= ~mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+        return present, healthy
+
+    def _autopilot_version(self):
+        caps = (mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+                | mavlink.MAV_PROTOCOL_CAPABILITY_GRIPPER)
+        major, minor, patch = (int(part) for part in (PROJECT_VERSION.split(".") + ["0", "0"])[:3])
+        version = (major << 24) | (minor << 16) | (patch << 8) | FIRMWARE_VERSION_TYPE_OFFICIAL
+        return mavlink.MAVLink_autopilot_version_message(caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
+                                                         self.robot_id, [0] * 18)
 
     @property
     def bridge_ok(self) -> bool:
@@ -237,7 +367,7 @@ class VehicleEndpoint:
         for data, address in self.endpoint.recv_all():
             for message in self.codec.parse(data):
                 self.counters.received += 1
-                if self.log_hook is not None:
+                if self.log_hook is not None and message.get_type() != "SETUP_SIGNING":  # a key is never logged
                     self.log_hook("rx", message)
                 self._handle(message, address, now)
         self._periodic(now)
@@ -278,8 +408,31 @@ class VehicleEndpoint:
         if kind == "COMMAND_LONG":
             self.counters.commands += 1
             self._on_command(message, now)
+        elif kind == "COMMAND_INT":
+            self.counters.commands += 1
+            self._on_command(_CommandInt(message), now)
+        elif kind == "SET_MODE":  # the older way: answered, as ArduPilot does, with a COMMAND_ACK for command 11
+            self.counters.commands += 1
+            result = self._set_rover_mode(message.custom_mode) if message.base_mode & \
+                mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED else mavlink.MAV_RESULT_DENIED
+            self._send(mavlink.MAVLink_command_ack_message(mavlink.MAVLINK_MSG_ID_SET_MODE, result, 0, 0,
+                                                           message.get_srcSystem(), message.get_srcComponent()))
         elif kind == "REQUEST_DATA_STREAM":
             self._on_request_data_stream(message)
+        elif kind == "TIMESYNC":
+            if message.tc1 == 0:  # a request: answer with our clock, the request's own timestamp mirrored
+                self._send(mavlink.MAVLink_timesync_message(time.monotonic_ns(), message.ts1))
+        elif kind == "PING":
+            if message.target_system == 0:  # a request (a reply names its requester)
+                self._send(mavlink.MAVLink_ping_message(message.time_usec, message.seq, message.get_srcSystem(),
+                                                        message.get_srcComponent()))
+        elif kind == "SET_HOME_POSITION":
+            self._set_home(message.latitude, message.longitude)
+        elif kind == "SETUP_SIGNING":
+            accepted, text = handle_setup_signing(self.codec, self.key_path, message)
+            self.statustext(mavlink.MAV_SEVERITY_NOTICE if accepted else mavlink.MAV_SEVERITY_WARNING, text)
+        elif kind.startswith("PARAM_"):
+            self.param_service.handle(message)
         elif kind == "MISSION_SET_CURRENT" or kind.startswith("MISSION_"):
             self.mission.handle(message, now)
 
@@ -297,6 +450,89 @@ class VehicleEndpoint:
         self._last_command[key] = (now, result)
         self._ack(message, result)
 
+    # -- modes (ArduPilot Rover's: models.fleet) ------------------------------------------
+
+    def _set_rover_mode(self, number: float) -> int:
+        """Change to Rover mode ``number`` as a GCS's mode buttons ask; the ``MAV_RESULT``."""
+        s = self.state
+        try:
+            wanted = RoverMode(int(number))
+        except ValueError:
+            wanted = None
+        if wanted not in COMMANDABLE_ROVER_MODES:
+            self.statustext(mavlink.MAV_SEVERITY_WARNING, f"mode {wanted.name if wanted else int(number)} is not "
+                            f"supported: use MANUAL, HOLD, AUTO or RTL")
+            return mavlink.MAV_RESULT_DENIED
+        if s.mode == AgentMode.BRIDGE_LOST:
+            self.statustext(mavlink.MAV_SEVERITY_WARNING, f"mode {wanted.name} refused: no bridge to the robot")
+            return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+        if s.mode == AgentMode.DEPLETED and wanted not in (RoverMode.MANUAL, RoverMode.HOLD):
+            self.statustext(mavlink.MAV_SEVERITY_WARNING, f"mode {wanted.name} refused: battery depleted")
+            return mavlink.MAV_RESULT_DENIED
+        if wanted == RoverMode.MANUAL:
+            if s.mode != AgentMode.DEPLETED:
+                self.requests.append(("manual", 0.0))
+                self.set_mode(AgentMode.READY if s.armed else AgentMode.IDLE, "mode MANUAL: stopped, mission kept")
+            return mavlink.MAV_RESULT_ACCEPTED
+        if wanted == RoverMode.HOLD:
+            if s.mode != AgentMode.DEPLETED:
+                self.requests.append(("hold", 0.0))
+                self.set_mode(AgentMode.PAUSED, f"mode HOLD: paused at item {self.mission.current + WIRE_SEQ_OFFSET}")
+            return mavlink.MAV_RESULT_ACCEPTED
+        if wanted == RoverMode.AUTO:
+            return self._start_mission(None, "mode AUTO")
+        return self._return_home("mode RTL")
+
+    def _start_mission(self, first: int | None, why: str) -> int:
+        """Run the mission from item ``first`` (inside numbering; None: the current one)."""
+        s = self.state
+        if not s.armed:
+            self.statustext(mavlink.MAV_SEVERITY_WARNING, f"{why} refused: disarmed (arm first: `arm throttle`)")
+            return mavlink.MAV_RESULT_DENIED
+        if not self.mission.items:
+            self.statustext(mavlink.MAV_SEVERITY_WARNING, f"{why} refused: no mission")
+            return mavlink.MAV_RESULT_FAILED
+        start = first if first is not None and 0 <= first < len(self.mission.items) else self.mission.current
+        if start >= len(self.mission.items):
+            self.statustext(mavlink.MAV_SEVERITY_WARNING, f"{why} refused: mission {self.mission.mission_id} is complete "
+                            f"(upload another, or set the current item)")
+            return mavlink.MAV_RESULT_FAILED
+        self.mission.set_current(start)
+        self.requests.append(("mission_start", float(start)))
+        self.set_mode(AgentMode.NAVIGATING, f"{why}: mission {self.mission.mission_id} from item {start + WIRE_SEQ_OFFSET}")
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _return_home(self, why: str) -> int:
+        if not self.state.armed:
+            self.statustext(mavlink.MAV_SEVERITY_WARNING, f"{why} refused: disarmed")
+            return mavlink.MAV_RESULT_DENIED
+        self.requests.append(("rtl", 0.0))
+        self.set_mode(AgentMode.RETURNING, f"{why}: to the home charger {self.scenario.chargers[self.home_charger].id}")
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _home_item(self) -> MissionItem:
+        """Mission item 0 (ArduPilot's convention): home, in the global frame."""
+        x, y = self.home_xy
+        return MissionItem(mavlink.MAV_CMD_NAV_WAYPOINT, x, y, frame=mavlink.MAV_FRAME_GLOBAL, alt_m=self.scenario.origin.alt_m)
+
+    def _set_home(self, lat_e7: int, lon_e7: int, current: bool = False) -> int:
+        """Home is a charger (the robot returns there to charge): the one nearest the point given."""
+        if current:
+            x, y = self.state.x_m, self.state.y_m
+        else:
+            x, y = self.scenario.origin.to_local_e7(lat_e7, lon_e7)
+        arena = self.scenario.arena
+        if not (-0.5 <= x <= arena.width_m + 0.5 and -0.5 <= y <= arena.height_m + 0.5):
+            self.statustext(mavlink.MAV_SEVERITY_WARNING, f"set home refused: ({x:.2f}, {y:.2f}) m is outside the "
+                            f"{arena.width_m:g} x {arena.height_m:g} m arena")
+            return mavlink.MAV_RESULT_DENIED
+        index = min(range(len(self.scenario.chargers)), key=lambda i: math.dist((x, y), self.scenario.chargers[i].pose.xy))
+        self.home_charger = index
+        self.statustext(mavlink.MAV_SEVERITY_INFO, f"home set to charger {self.scenario.chargers[index].id} "
+                        f"(the nearest to ({x:.2f}, {y:.2f}) m)")
+        self._send(self._home_position())
+        return mavlink.MAV_RESULT_ACCEPTED
+
     def _execute(self, m) -> int:
         c = m.command
         s = self.state
@@ -313,10 +549,13 @@ class VehicleEndpoint:
                     return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
                 if not s.armed:
                     s.armed = True
-                    self.set_mode(AgentMode.READY, "armed")
+                    if s.mode == AgentMode.PAUSED:
+                        self._send_heartbeat()
+                    else:
+                        self.set_mode(AgentMode.READY, "armed")
                 return mavlink.MAV_RESULT_ACCEPTED
             moving = s.mode not in (AgentMode.IDLE, AgentMode.READY, AgentMode.CHARGING, AgentMode.FAILSAFE_HOLD,
-                                    AgentMode.BRIDGE_LOST)
+                                    AgentMode.BRIDGE_LOST, AgentMode.PAUSED)
             if moving and int(m.param2) != FORCE_DISARM:
                 self.statustext(mavlink.MAV_SEVERITY_WARNING, f"disarm refused while {s.mode.label} (param2={FORCE_DISARM} forces)")
                 return mavlink.MAV_RESULT_DENIED
@@ -324,37 +563,43 @@ class VehicleEndpoint:
             self.set_mode(AgentMode.IDLE, "disarmed")
             self.requests.append(("disarm", 0.0))
             return mavlink.MAV_RESULT_ACCEPTED
-        if c == mavlink.MAV_CMD_MISSION_START:
-            if not s.armed:
-                return mavlink.MAV_RESULT_DENIED
-            if not self.mission.items:
-                self.statustext(mavlink.MAV_SEVERITY_WARNING, "mission start refused: no mission")
-                return mavlink.MAV_RESULT_FAILED
-            first = int(m.param1) if 0 < m.param1 < len(self.mission.items) else self.mission.current
-            self.mission.set_current(first)
-            self.requests.append(("mission_start", float(first)))
-            self.set_mode(AgentMode.NAVIGATING, f"mission {self.mission.mission_id} from item {first}")
-            return mavlink.MAV_RESULT_ACCEPTED
+        if c == mavlink.MAV_CMD_MISSION_START:  # param1 = first item (wire numbering; 0: the current one)
+            first = int(m.param1) - WIRE_SEQ_OFFSET if m.param1 >= 1 else None
+            return self._start_mission(first, "mission start")
         if c == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            if not s.armed:
-                return mavlink.MAV_RESULT_DENIED
-            self.requests.append(("rtl", 0.0))
-            self.set_mode(AgentMode.RETURNING, "return to the home charger")
-            return mavlink.MAV_RESULT_ACCEPTED
+            return self._return_home("return to launch")
         if c == mavlink.MAV_CMD_DO_SET_MODE:
             if not int(m.param1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                self.statustext(mavlink.MAV_SEVERITY_WARNING, "set mode refused: only custom (Rover) modes; set "
+                                "MAV_MODE_FLAG_CUSTOM_MODE_ENABLED in param1")
                 return mavlink.MAV_RESULT_DENIED
-            try:
-                mode = AgentMode(int(m.param2))
-            except ValueError:
-                return mavlink.MAV_RESULT_DENIED
-            if mode not in COMMANDABLE_MODES or (mode != AgentMode.IDLE and not s.armed):
-                return mavlink.MAV_RESULT_DENIED
-            self.requests.append(("set_mode", float(mode)))
-            self.set_mode(mode, "commanded")
+            return self._set_rover_mode(m.param2)
+        if c == mavlink.MAV_CMD_DO_PAUSE_CONTINUE:  # param1 = 0 pause (HOLD), 1 continue (AUTO)
+            return self._set_rover_mode(RoverMode.AUTO if int(m.param1) == 1 else RoverMode.HOLD)
+        if c == mavlink.MAV_CMD_NAV_LOITER_UNLIM:  # pymavlink's set_mode_loiter: a rover holds
+            return self._set_rover_mode(RoverMode.HOLD)
+        if c == mavlink.MAV_CMD_DO_SET_MISSION_CURRENT:  # param1 = item (wire numbering)
+            seq = int(m.param1) - WIRE_SEQ_OFFSET
+            return mavlink.MAV_RESULT_ACCEPTED if seq >= 0 and self.mission.set_current(seq) else mavlink.MAV_RESULT_DENIED
+        if c == mavlink.MAV_CMD_DO_CHANGE_SPEED:  # param2 = speed [m/s]; -1 leaves it
+            if m.param2 < 0:
+                return mavlink.MAV_RESULT_ACCEPTED
+            ok, reason = self.params.set("CRUISE_SPEED", m.param2)
+            if not ok:
+                self.statustext(mavlink.MAV_SEVERITY_WARNING, f"change speed refused: {reason}")
+            return mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_DENIED
+        if c == mavlink.MAV_CMD_DO_SET_HOME:  # param1 = 1: here; else param5/6 = lat/lon
+            lat, lon = _lat_lon_e7(m)
+            return self._set_home(lat, lon, current=int(m.param1) == 1)
+        if c == mavlink.MAV_CMD_GET_HOME_POSITION:
+            self._send(self._home_position())
             return mavlink.MAV_RESULT_ACCEPTED
-        if c == mavlink.MAV_CMD_DO_SET_MISSION_CURRENT:
-            return mavlink.MAV_RESULT_ACCEPTED if self.mission.set_current(int(m.param1)) else mavlink.MAV_RESULT_DENIED
+        if c == mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION:
+            self._send(self._telemetry(ProtocolVersion.id))
+            return mavlink.MAV_RESULT_ACCEPTED
+        if c == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self._send(self._autopilot_version())
+            return mavlink.MAV_RESULT_ACCEPTED
         if c == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             msg_id, interval_us = int(m.param1), m.param2
             if msg_id not in self._default_interval_s:
@@ -376,15 +621,18 @@ class VehicleEndpoint:
         return mavlink.MAV_RESULT_UNSUPPORTED
 
     def _on_request_data_stream(self, m) -> None:
-        """The legacy way generic GCS software asks for telemetry: all streams at one rate."""
-        if m.req_stream_id not in (mavlink.MAV_DATA_STREAM_ALL, mavlink.MAV_DATA_STREAM_POSITION,
-                                   mavlink.MAV_DATA_STREAM_EXTENDED_STATUS, mavlink.MAV_DATA_STREAM_EXTRA1):
-            return
-        for msg_id in self._interval_s:
+        """The legacy way generic GCS software asks for telemetry: a rate per stream group, grouped as
+        ArduPilot groups them (``DATA_STREAM_GROUPS``); ``MAV_DATA_STREAM_ALL`` sets every stream."""
+        if m.req_stream_id == mavlink.MAV_DATA_STREAM_ALL:
+            msg_ids = tuple(self._interval_s)
+        else:
+            msg_ids = DATA_STREAM_GROUPS.get(m.req_stream_id, ())
+        for msg_id in msg_ids:
             if m.start_stop == 0:
                 self._interval_s[msg_id] = math.inf
             elif m.req_message_rate > 0:
                 self._interval_s[msg_id] = 1.0 / m.req_message_rate
+                self._due_s[msg_id] = 0.0
 
     # -- periodic -------------------------------------------------------------------------
 
@@ -402,6 +650,7 @@ class VehicleEndpoint:
                 if message is not None:
                     self._send(message)
         self.mission.poll(now)
+        self.param_service.poll(now)
         self._check_failsafe(now)
         self._report_rejections(now)
 
@@ -456,3 +705,30 @@ class VehicleEndpoint:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+class _CommandInt:
+    """A ``COMMAND_INT`` read as a ``COMMAND_LONG``: params 1-4 as they are, x / y as param5 / param6
+    (integers: degrees x 1e7 in a global frame) and z as param7; no retransmission counter."""
+
+    def __init__(self, message) -> None:
+        self._message = message
+        self.command = message.command
+        self.confirmation = 0
+        self.frame = message.frame
+        self.param1, self.param2, self.param3, self.param4 = message.param1, message.param2, message.param3, message.param4
+        self.param5, self.param6, self.param7 = message.x, message.y, message.z
+
+    def get_srcSystem(self) -> int:  # noqa: N802 - pymavlink's name
+        return self._message.get_srcSystem()
+
+    def get_srcComponent(self) -> int:  # noqa: N802 - pymavlink's name
+        return self._message.get_srcComponent()
+
+
+def _lat_lon_e7(m) -> tuple[int, int]:
+    """Latitude and longitude [1e-7 deg] from param5 / param6: integers in a ``COMMAND_INT``, degrees in a
+    ``COMMAND_LONG``."""
+    if isinstance(m, _CommandInt):
+        return int(m.param5), int(m.param6)
+    return int(round(m.param5 * 1e7)), int(round(m.param6 * 1e7))

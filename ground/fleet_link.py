@@ -13,6 +13,10 @@ them needs it most.
 Clients (called from any thread) upload and download missions and send commands with
 the protocol's timeouts and retries, and raise typed errors: ``MissionRejected(item,
 reason)``, ``CommandFailed(result)``, ``LinkTimeout``.
+
+The ground uses only what any GCS sees (``models.fleet``): the Rover mode in the heartbeat,
+the agent's finer state from its ``AGENT_MODE`` named value, ``MISSION_CURRENT``; on the
+wire mission item 0 is home, so item k of a plan here is item k + 1 there (``WIRE_SEQ_OFFSET``).
 """
 
 from __future__ import annotations
@@ -26,7 +30,8 @@ import time
 from dataclasses import dataclass, field
 
 from models.errors import EpuckFleetError
-from models.fleet import AGENT_COMPONENT_ID, DEFAULT_GCS_PORT, GCS_COMPONENT_ID, GCS_SYSTEM_ID, AgentMode
+from models.fleet import (AGENT_COMPONENT_ID, AGENT_MODE_VALUE_NAME, DEFAULT_GCS_PORT, GCS_COMPONENT_ID, GCS_SYSTEM_ID,
+                          ROVER_MODE_OF, WIRE_SEQ_OFFSET, AgentMode, RoverMode)
 from models.frames import ned_to_world
 from models.mavlink_io import MavCodec, MissionCount, UdpEndpoint, UdpUrl, mavlink
 from models.mission_items import MissionItem
@@ -46,6 +51,23 @@ MISSION_RESULT_NAMES = {v: k for k, v in vars(mavlink).items() if k.startswith("
                         and k not in ("MAV_MISSION_TYPE_MISSION", "MAV_MISSION_TYPE_FENCE", "MAV_MISSION_TYPE_RALLY",
                                       "MAV_MISSION_TYPE_ALL", "MAV_MISSION_TYPE_ENUM_END", "MAV_MISSION_RESULT_ENUM_END")}
 COMMAND_RESULT_NAMES = {v: k for k, v in vars(mavlink).items() if k.startswith("MAV_RESULT_") and isinstance(v, int)}
+
+
+HOME_PLACEHOLDER = MissionItem(mavlink.MAV_CMD_NAV_WAYPOINT)  # what the ground sends as wire item 0 (ignored there)
+# The state a Rover mode implies, for the moments before the agent's AGENT_MODE named value arrives.
+_COARSE_MODE = {RoverMode.INITIALISING: AgentMode.BOOT, RoverMode.AUTO: AgentMode.NAVIGATING,
+                RoverMode.RTL: AgentMode.RETURNING, RoverMode.DOCK: AgentMode.DOCKING, RoverMode.HOLD: AgentMode.PAUSED}
+
+
+def _coarse_mode(rover: int, armed: bool, known: AgentMode) -> AgentMode:
+    if rover == RoverMode.MANUAL:
+        return AgentMode.READY if armed else AgentMode.IDLE
+    return _COARSE_MODE.get(rover, known)
+
+
+def _text(value) -> str:
+    raw = value if isinstance(value, bytes) else str(value).encode("utf-8", "replace")
+    return raw.split(b"\0", 1)[0].decode("utf-8", "replace")
 
 
 class FleetLinkError(EpuckFleetError):
@@ -79,7 +101,8 @@ class RobotStatus:
     system_id: int
     address: tuple[str, int]
     last_seen_s: float
-    mode: AgentMode = AgentMode.BOOT
+    mode: AgentMode = AgentMode.BOOT  # from the AGENT_MODE named value (the heartbeat's Rover mode until one came)
+    rover_mode: int = RoverMode.INITIALISING  # the heartbeat's custom_mode
     armed: bool = False
     lost: bool = False
     battery_frac: float = math.nan
@@ -168,7 +191,7 @@ class FleetLink:
                 raise LinkTimeout(robot_id, "anything: never heard from it")
             address = status.address
         with self._send_lock:
-            data = self.codec.pack(message)
+            data = self.codec.pack(message, peer=robot_id)
         self.endpoint.send(data, address)
         self.stats.sent += 1
 
@@ -202,9 +225,9 @@ class FleetLink:
                 if self._heartbeats_enabled.is_set():
                     heartbeat = mavlink.MAVLink_heartbeat_message(
                         mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE, 3)
-                    with self._send_lock:
-                        data = self.codec.pack(heartbeat)
                     for status in list(self.robots.values()):
+                        with self._send_lock:
+                            data = self.codec.pack(heartbeat, peer=status.system_id)
                         self.endpoint.send(data, status.address)
                         self.stats.sent += 1
             self._check_lost(now)
@@ -245,11 +268,16 @@ class FleetLink:
                 away = now - (status.lost_since_s if status.lost_since_s is not None else now)
                 status.lost_since_s = None
                 self.on_event(source, f"found again after {away:.1f} s")
-            try:
-                status.mode = AgentMode(message.custom_mode)
-            except ValueError:
-                pass
+            status.rover_mode = message.custom_mode
             status.armed = bool(message.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            if ROVER_MODE_OF.get(status.mode) != message.custom_mode:  # a lost or late named value: the state the
+                status.mode = _coarse_mode(message.custom_mode, status.armed, status.mode)  # Rover mode implies
+        elif kind == "NAMED_VALUE_INT":
+            if _text(message.name) == AGENT_MODE_VALUE_NAME:
+                try:
+                    status.mode = AgentMode(message.value)
+                except ValueError:
+                    pass
         elif kind == "LOCAL_POSITION_NED":
             x, y, _ = ned_to_world(message.x, message.y, message.z)
             status.x_m, status.y_m = x, y
@@ -267,11 +295,12 @@ class FleetLink:
             status.voltage_v = message.voltages[0] / 1000.0 if message.voltages[0] != 65535 else math.nan
             status.charge_state = message.charge_state
         elif kind == "MISSION_CURRENT":
-            status.mission_seq, status.mission_total = message.seq, message.total
+            status.mission_seq, status.mission_total = max(message.seq - WIRE_SEQ_OFFSET, 0), message.total
             status.mission_state, status.mission_id = message.mission_state, getattr(message, "mission_id", 0)
             status.mission_current_s = now
         elif kind == "MISSION_ITEM_REACHED":
-            status.items_reached.add(message.seq)
+            if message.seq >= WIRE_SEQ_OFFSET:
+                status.items_reached.add(message.seq - WIRE_SEQ_OFFSET)
         elif kind == "STATUSTEXT":
             text = self._statustext(status, message)
             if text is not None:
@@ -372,9 +401,10 @@ class FleetLink:
                     raise
         raise AssertionError("unreachable")
 
-    def _upload_once(self, robot_id: int, items: list[MissionItem]) -> int:
+    def _upload_once(self, robot_id: int, plan: list[MissionItem]) -> int:
         self._drain_inbox(robot_id)
         started = time.monotonic()
+        items = [HOME_PLACEHOLDER] + list(plan) if plan else []  # wire item 0 is home (the vehicle keeps its own)
         count = MissionCount(robot_id, AGENT_COMPONENT_ID, len(items), mavlink.MAV_MISSION_TYPE_MISSION, 0)
         retries = 0
         self._send_to(robot_id, count)
@@ -404,7 +434,7 @@ class FleetLink:
                 item = None
                 if "item " in reason:
                     try:
-                        item = int(reason.split("item ")[1].split()[0])
+                        item = int(reason.split("item ")[1].split()[0]) - WIRE_SEQ_OFFSET
                     except (IndexError, ValueError):
                         item = None
                 raise MissionRejected(robot_id, item, message.type, reason)
@@ -433,8 +463,9 @@ class FleetLink:
         if count_message is None:
             raise LinkTimeout(robot_id, "mission download (MISSION_REQUEST_LIST)")
         items: list[MissionItem] = []
-        while len(items) < count_message.count:
-            seq = len(items)
+        wanted = max(count_message.count - WIRE_SEQ_OFFSET, 0)  # wire item 0 is home, not part of the plan
+        while len(items) < wanted:
+            seq = len(items) + WIRE_SEQ_OFFSET
             ask = mavlink.MAVLink_mission_request_int_message(robot_id, AGENT_COMPONENT_ID, seq, mavlink.MAV_MISSION_TYPE_MISSION)
             for _ in range(DOWNLOAD_ITEM_RETRIES + 1):
                 self._send_to(robot_id, ask)
@@ -492,6 +523,10 @@ class FleetLink:
 
     def start_mission(self, robot_id: int) -> None:
         self.command(robot_id, mavlink.MAV_CMD_MISSION_START, 0, 0)
+
+    def set_mode(self, robot_id: int, mode: RoverMode) -> None:
+        """A GCS's mode button: ``DO_SET_MODE`` with a Rover mode (MANUAL, HOLD, AUTO, RTL)."""
+        self.command(robot_id, mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(mode))
 
     def return_to_charger(self, robot_id: int) -> None:
         self.command(robot_id, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)

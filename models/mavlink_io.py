@@ -20,8 +20,8 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as mavlink
 
 from models.errors import ConfigError
-from models.signing import (SecureMAVLink, SigningKey, StreamStore, TimestampStore, enable_signing, now_units,
-                            state_path_for, streams_path_for)
+from models.signing import (START_CLOCK_SKEW_S, UNITS_PER_S, SecureMAVLink, SigningError, SigningKey, StreamStore,
+                            TimestampStore, enable_signing, now_units, state_path_for, streams_path_for)
 
 
 Message = mavlink.MAVLink_message
@@ -72,6 +72,45 @@ def _with_extensions(base: type, extra: list[tuple[str, str, str]]) -> type:
 MissionCurrent = _with_extensions(mavlink.MAVLink_mission_current_message, [("mission_id", "I", "uint32_t")])
 MissionCount = _with_extensions(mavlink.MAVLink_mission_count_message, [("opaque_id", "I", "uint32_t")])
 MissionAck = _with_extensions(mavlink.MAVLink_mission_ack_message, [("opaque_id", "I", "uint32_t")])
+class ProtocolVersion(mavlink.MAVLink_message):
+    """``PROTOCOL_VERSION`` (id 300), the answer to ``MAV_CMD_REQUEST_PROTOCOL_VERSION``: in the current
+    common.xml but not in pymavlink 2.4.50's, so defined here the way pymavlink generates messages."""
+
+    id = 300
+    msgname = "PROTOCOL_VERSION"
+    fieldnames = ["version", "min_version", "max_version", "spec_version_hash", "library_version_hash"]
+    ordered_fieldnames = list(fieldnames)
+    fieldtypes = ["uint16_t", "uint16_t", "uint16_t", "uint8_t", "uint8_t"]
+    fielddisplays_by_name: dict = {}
+    fieldenums_by_name: dict = {}
+    fieldunits_by_name: dict = {}
+    native_format = bytearray(b"<HHHBB")
+    orders = [0, 1, 2, 3, 4]
+    lengths = [1, 1, 1, 8, 8]
+    array_lengths = [0, 0, 0, 8, 8]
+    crc_extra = 217
+    unpacker = struct.Struct("<HHH8B8B")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, version: int, min_version: int, max_version: int, spec_version_hash, library_version_hash) -> None:
+        mavlink.MAVLink_message.__init__(self, ProtocolVersion.id, ProtocolVersion.msgname)
+        self._fieldnames = ProtocolVersion.fieldnames
+        self._instance_field = None
+        self._instance_offset = -1
+        self.version, self.min_version, self.max_version = version, min_version, max_version
+        self.spec_version_hash = list(spec_version_hash)
+        self.library_version_hash = list(library_version_hash)
+
+    def pack(self, mav, force_mavlink1: bool = False) -> bytes:
+        payload = self.unpacker.pack(self.version, self.min_version, self.max_version, *self.spec_version_hash,
+                                     *self.library_version_hash)
+        return self._pack(mav, self.crc_extra, payload, force_mavlink1=force_mavlink1)
+
+
+mavlink.mavlink_map[ProtocolVersion.id] = ProtocolVersion
+
+
 SOCKET_BUFFER_BYTES = 4 * 1024 * 1024
 MAX_DATAGRAM_BYTES = 65_507
 
@@ -93,6 +132,7 @@ class MavCodec:
         self._mav.robust_parsing = True
         self.bad_messages = 0
         self.signed = key is not None
+        self._seq: dict[object, int] = {}  # the next sequence number of each peer's link
         self._store = TimestampStore(state_path_for(key, system_id, component_id) if key else None)
         if key is not None:
             streams = StreamStore(streams_path_for(key, system_id, component_id))
@@ -102,20 +142,62 @@ class MavCodec:
     def signing_stats(self):
         return self._mav.signing_stats
 
-    def pack(self, message: Message) -> bytes:
+    def pack(self, message: Message, peer: object = None) -> bytes:
+        """Pack ``message`` as the next packet of the link to ``peer``.
+
+        MAVLink's ``seq`` counts a sender's packets on one link, so that the receiver reads
+        its loss from the gaps; a sender with several peers on one socket (the ground, one
+        link per robot) keeps one counter per peer, else every peer would see the others'
+        packets as lost. pymavlink advances ``seq`` only in ``MAVLink.send``, which we do not
+        use, so the counter is kept here.
+        """
+        seq = self._seq.get(peer, 0)
+        self._mav.seq = seq
         if self.signed:
             self._mav.signing.timestamp = max(self._mav.signing.timestamp, now_units())
             data = message.pack(self._mav)
             self._store.save(self._mav.signing.timestamp)
             self._mav.persist_streams()
-            return data
-        return message.pack(self._mav)
+        else:
+            data = message.pack(self._mav)
+        self._seq[peer] = (seq + 1) % 256
+        return data
 
     def close(self) -> None:
         """Persist the signing timestamp and the incoming streams' (safe to call twice)."""
         if self.signed:
             self._store.save(self._mav.signing.timestamp, force=True)
             self._mav.persist_streams(force=True)
+
+    def rekey(self, key: SigningKey, initial_timestamp: int = 0) -> None:
+        """Sign and check with ``key`` from the next packet on (``SETUP_SIGNING``); keyed codecs only.
+
+        Our timestamp never goes back: it becomes the newest of the current one, the wall
+        clock, ``initial_timestamp`` [10 us since 2015-01-01] and the last one persisted
+        beside the new key. The old key's files get their last state first; from now on the
+        timestamps go beside the new key (``state_path_for``/``streams_path_for`` of its
+        ``source``). Incoming streams keep their timestamps (a stream never goes back,
+        whatever the key), and, as at a start, every stream must be newer than now less
+        ``START_CLOCK_SKEW_S``, so nothing recorded under an earlier use of ``key`` is
+        accepted. Nothing changes if a file write raises ``OSError``.
+        """
+        if not self.signed:
+            raise SigningError(f"system {self.system_id}: an unsigned codec cannot take a signing key "
+                               f"(start it with one)")
+        self.close()  # the old key's timestamp and streams, as a close would leave them
+        store = TimestampStore(state_path_for(key, self.system_id, self.component_id))
+        timestamp = max(self._mav.signing.timestamp, now_units(), initial_timestamp, store.load() + 1)
+        store.save(timestamp, force=True)
+        streams = StreamStore(streams_path_for(key, self.system_id, self.component_id))
+        for stream, stamp in streams.load().items():
+            known = self._mav.signing.stream_timestamps.get(stream, stamp)
+            self._mav.signing.stream_timestamps[stream] = max(known, stamp)
+        self._store = store
+        self._mav.stream_store = streams
+        self._mav.signing.secret_key = key.secret
+        self._mav.signing.timestamp = timestamp
+        self._mav.stream_floor = max(self._mav.stream_floor, now_units() - int(START_CLOCK_SKEW_S * UNITS_PER_S))
+        streams.save(self._mav.signing.stream_timestamps, force=True)
 
     def parse(self, data: bytes) -> list[Message]:
         """All complete, CRC-valid messages in ``data`` (bad ones are counted, not returned)."""

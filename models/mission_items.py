@@ -2,7 +2,13 @@
 
 One mission is a list of ``MissionItem`` in world metres; on the wire each is a
 ``MISSION_ITEM_INT`` in ``MAV_FRAME_LOCAL_NED`` with x = north and y = east in metres x 1e4
-(``models.frames``: north = world y, east = world x).
+(``models.frames``: north = world y, east = world x), or, for a mission drawn on a map, in
+a global frame (``MAV_FRAME_GLOBAL``, ``GLOBAL_RELATIVE_ALT`` and their ``_INT`` twins)
+with x = latitude and y = longitude in 1e-7 degrees, converted through the scenario's
+geographic origin (``models.geo``) and then checked against the arena exactly like a
+local item. An item keeps the frame it came in, so a download gives a GCS back what it
+sent (a map-drawn plan stays on the map). Commands without a position (gripper, return,
+dock) ignore x and y and accept any of those frames and ``MAV_FRAME_MISSION``.
 
 Supported commands:
 
@@ -29,6 +35,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as mavlink
 
 from models.frames import ned_to_world, world_to_ned
+from models.geo import GeoOrigin
 from models.scenario import Scenario
 
 MAV_CMD_DOCK_AND_CHARGE = mavlink.MAV_CMD_USER_1
@@ -39,7 +46,10 @@ SUPPORTED_COMMANDS = {
     MAV_CMD_DOCK_AND_CHARGE: "DOCK_AND_CHARGE",
 }
 POSITIONAL = {mavlink.MAV_CMD_NAV_WAYPOINT}
-SUPPORTED_FRAMES = {mavlink.MAV_FRAME_LOCAL_NED}
+GLOBAL_FRAMES = {mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_INT,
+                 mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
+SUPPORTED_FRAMES = {mavlink.MAV_FRAME_LOCAL_NED} | GLOBAL_FRAMES
+UNPOSITIONED_FRAMES = SUPPORTED_FRAMES | {mavlink.MAV_FRAME_MISSION}  # for commands without a position
 MAX_SERVICE_S = 3600.0
 
 
@@ -56,6 +66,7 @@ class MissionItem:
     param4: float = 0.0
     frame: int = mavlink.MAV_FRAME_LOCAL_NED
     autocontinue: int = 1
+    alt_m: float = 0.0  # as the GCS gave it (z): kept for the download, unused by a ground robot
 
     @classmethod
     def waypoint(cls, x_m: float, y_m: float, service_s: float = 0.0) -> "MissionItem":
@@ -78,24 +89,43 @@ class MissionItem:
     def name(self) -> str:
         return SUPPORTED_COMMANDS.get(self.command, f"command {self.command}")
 
-    def to_wire(self, target_system: int, target_component: int, seq: int, mission_type: int = 0) -> mavlink.MAVLink_mission_item_int_message:
-        north, east, _ = world_to_ned(self.x_m, self.y_m)
+    @property
+    def is_global(self) -> bool:
+        return self.frame in GLOBAL_FRAMES and self.command in POSITIONAL
+
+    def to_wire(self, target_system: int, target_component: int, seq: int, mission_type: int = 0,
+                origin: GeoOrigin | None = None) -> mavlink.MAVLink_mission_item_int_message:
+        """As a ``MISSION_ITEM_INT`` in the item's own frame (a global one needs the scenario's ``origin``)."""
+        if self.is_global:
+            if origin is None:
+                raise ValueError(f"{self.name} in global frame {self.frame}: no geographic origin to convert it with")
+            x, y = origin.to_global_e7(self.x_m, self.y_m)
+        elif self.command in POSITIONAL:
+            north, east, _ = world_to_ned(self.x_m, self.y_m)
+            x, y = int(round(north * 1e4)), int(round(east * 1e4))
+        else:
+            x = y = 0
         return mavlink.MAVLink_mission_item_int_message(
             target_system, target_component, seq, self.frame, self.command, 0, self.autocontinue,
-            self.param1, self.param2, self.param3, self.param4,
-            int(round(north * 1e4)), int(round(east * 1e4)), 0.0, mission_type,
+            self.param1, self.param2, self.param3, self.param4, x, y, self.alt_m, mission_type,
         )
 
     @classmethod
-    def from_wire(cls, message) -> "MissionItem":
-        """From a ``MISSION_ITEM_INT`` (or legacy float ``MISSION_ITEM``)."""
-        if message.get_type() == "MISSION_ITEM_INT":
-            north, east = message.x / 1e4, message.y / 1e4
-        else:
-            north, east = message.x, message.y
-        x, y, _ = ned_to_world(north, east)
+    def from_wire(cls, message, origin: GeoOrigin | None = None) -> "MissionItem":
+        """From a ``MISSION_ITEM_INT`` (or legacy float ``MISSION_ITEM``); a positional item in a global
+        frame is converted through ``origin`` (a ValueError without one)."""
+        is_int = message.get_type() == "MISSION_ITEM_INT"
+        x = y = 0.0
+        if message.command in POSITIONAL and message.frame in GLOBAL_FRAMES:
+            if origin is None:
+                raise ValueError(f"item {message.seq} in global frame {message.frame}: no geographic origin to convert it with")
+            lat, lon = (message.x / 1e7, message.y / 1e7) if is_int else (message.x, message.y)
+            x, y = origin.to_local(lat, lon)
+        elif message.command in POSITIONAL:
+            north, east = (message.x / 1e4, message.y / 1e4) if is_int else (message.x, message.y)
+            x, y, _ = ned_to_world(north, east)
         return cls(message.command, round(x, 4), round(y, 4), message.param1, message.param2, message.param3,
-                   message.param4, message.frame, message.autocontinue)
+                   message.param4, message.frame, message.autocontinue, float(message.z))
 
 
 def check_item(item: MissionItem, scenario: Scenario, robot_id: int) -> tuple[int, str]:
@@ -104,9 +134,12 @@ def check_item(item: MissionItem, scenario: Scenario, robot_id: int) -> tuple[in
         return mavlink.MAV_MISSION_UNSUPPORTED, (
             f"command {item.command} is not supported (use {', '.join(f'{n} ({c})' for c, n in SUPPORTED_COMMANDS.items())})"
         )
-    if item.frame not in SUPPORTED_FRAMES:
-        return mavlink.MAV_MISSION_UNSUPPORTED_FRAME, f"frame {item.frame} is not supported; use MAV_FRAME_LOCAL_NED (1)"
-    params = (item.param1, item.param2, item.param3, item.param4, item.x_m, item.y_m)
+    frames = SUPPORTED_FRAMES if item.command in POSITIONAL else UNPOSITIONED_FRAMES
+    if item.frame not in frames:
+        return mavlink.MAV_MISSION_UNSUPPORTED_FRAME, (
+            f"frame {item.frame} is not supported; use MAV_FRAME_LOCAL_NED (1) or a global frame "
+            f"(GLOBAL 0, GLOBAL_RELATIVE_ALT 3, GLOBAL_INT 5, GLOBAL_RELATIVE_ALT_INT 6)")
+    params = (item.param1, item.param2, item.param3, item.param4, item.x_m, item.y_m, item.alt_m)
     if not all(math.isfinite(v) for v in params):
         return mavlink.MAV_MISSION_INVALID_PARAM1, "a parameter is NaN or infinite"
     if item.command == mavlink.MAV_CMD_NAV_WAYPOINT:

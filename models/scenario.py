@@ -28,6 +28,7 @@ import yaml
 
 from models.constants import EPUCK
 from models.errors import ScenarioError
+from models.geo import DEFAULT_ORIGIN, GeoOrigin
 from models.grid import INFLATION_MARGIN_M
 from models.units import SUFFIX_DIMENSION, UnitError, parse_quantity
 
@@ -206,6 +207,7 @@ class Scenario:
     clutter: tuple[ClutterItem, ...] = ()
     tasks: tuple[Task, ...] = ()
     tariff: Tariff | None = None
+    origin: GeoOrigin = DEFAULT_ORIGIN  # where the arena's (0, 0) corner is on the Earth (``models.geo``)
     seed: int = 0
     description: str = ""
     document: dict = field(default_factory=dict, compare=False, hash=False, repr=False)
@@ -579,6 +581,12 @@ def load_document(document: Any, source: str) -> Scenario:
             t.fail("periods must cover 0 h to 24 h without gaps or overlaps", "periods")
         tariff = Tariff(tuple(periods), t.string("currency", "EUR"), t.quantity("clock_start_h", 0.0, minimum=0.0, maximum=24.0))
         t.done()
+    origin = DEFAULT_ORIGIN
+    if top.has("origin"):
+        o = _Reader(source, "origin", top.raw("origin"))
+        origin = GeoOrigin(o.quantity("lat_deg", minimum=-85.0, maximum=85.0), o.quantity("lon_deg", minimum=-180.0, maximum=180.0),
+                           o.quantity("alt_m", 0.0, minimum=-500.0, maximum=9000.0))
+        o.done()
     top.done()
 
     scenario = Scenario(
@@ -594,6 +602,7 @@ def load_document(document: Any, source: str) -> Scenario:
         clutter=tuple(clutter),
         tasks=tuple(tasks),
         tariff=tariff,
+        origin=origin,
         seed=seed,
         description=description,
         document=document,

@@ -30,6 +30,11 @@
 - Unsigned packets are rejected except ``RADIO_STATUS`` (commonly accepted unsigned).
 - Key files must not be open to group or others (``SigningKey.load`` refuses them with
   the ``chmod 600`` fix, unless ``allow_open_permissions=True``).
+- **Passphrases**: stock ground stations (MAVProxy ``signing setup|key PASSPHRASE``,
+  Mission Planner, QGroundControl) derive the key as SHA-256(passphrase), so
+  ``SigningKey.from_passphrase`` gives the key they sign with. Such a key is only as strong
+  as its passphrase: anyone who records one signed packet can test guesses offline, so we
+  refuse an empty one and, unless asked, one under ``MIN_PASSPHRASE_CHARS``.
 """
 
 from __future__ import annotations
@@ -55,6 +60,8 @@ PERSIST_EVERY_S = 30.0
 STREAMS_PERSIST_EVERY_S = 1.0  # incoming stream timestamps are written at most this often (and on close)
 START_CLOCK_SKEW_S = 1.0  # a sender's clock may run this far behind the receiver's at its start [s]
 UNSIGNED_ALLOWED = {mavlink.MAVLINK_MSG_ID_RADIO_STATUS}
+MIN_PASSPHRASE_CHARS = 8
+_SOURCES_WITHOUT_FILE = ("", "generated", "passphrase")  # key sources that name no key file to keep state beside
 
 
 class SigningError(EpuckFleetError):
@@ -94,6 +101,23 @@ class SigningKey:
         return cls(secrets.token_bytes(32), "generated")
 
     @classmethod
+    def from_passphrase(cls, passphrase: str, source: str = "passphrase", *, allow_short: bool = False) -> "SigningKey":
+        """The key a stock GCS derives from ``passphrase``: SHA-256 of its UTF-8 bytes.
+
+        An empty passphrase is refused; one under ``MIN_PASSPHRASE_CHARS`` characters too,
+        unless ``allow_short``. MAVProxy reads the passphrase as one ASCII word, so a GCS
+        typing it there needs one without spaces or non-ASCII characters.
+        """
+        if not passphrase:
+            raise SigningError(f"{source}: the passphrase is empty; "
+                               f"choose one of at least {MIN_PASSPHRASE_CHARS} characters")
+        if len(passphrase) < MIN_PASSPHRASE_CHARS and not allow_short:
+            raise SigningError(f"{source}: the passphrase has {len(passphrase)} characters, fewer than "
+                               f"{MIN_PASSPHRASE_CHARS}: anyone who records one signed packet can guess it offline; "
+                               f"choose a longer one")
+        return cls(hashlib.sha256(passphrase.encode("utf-8")).digest(), source)
+
+    @classmethod
     def load(cls, path: str | Path, *, allow_open_permissions: bool = False) -> "SigningKey":
         """Read a key file; one that group or others may read or write is refused unless allowed."""
         path = Path(path)
@@ -125,6 +149,32 @@ class SigningKey:
         finally:
             os.close(fd)
 
+    def save_atomic(self, path: str | Path) -> None:
+        """Replace ``path`` with this key so that a crash leaves the old key or the new one, whole.
+
+        Written to a tmp file (mode 0600) beside it, fsynced, renamed over ``path``, then the
+        folder is fsynced. ``SigningError`` (with the reason, never the key) if that fails;
+        ``path`` is then untouched.
+        """
+        path = Path(path)
+        tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+            try:
+                os.fchmod(fd, 0o600)
+                os.write(fd, (self._secret.hex() + "\n").encode("ascii"))
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+            os.replace(tmp, path)
+        except OSError as error:
+            try:
+                tmp.unlink(missing_ok=True)
+            except OSError:
+                pass  # the folder refuses changes: then no tmp file was made either
+            raise SigningError(f"{path}: cannot write the key file ({error.strerror or error})") from None
+        _fsync_folder(path.parent)
+
 
 class TimestampStore:
     """Persists the last signing timestamp this sender used."""
@@ -155,7 +205,7 @@ class TimestampStore:
 
 def state_path_for(key: SigningKey, system_id: int, component_id: int) -> Path | None:
     """Where a sender's timestamp is kept: beside the key file."""
-    if not key.source or key.source == "generated":
+    if key.source in _SOURCES_WITHOUT_FILE:
         return None
     path = Path(key.source)
     return path.with_name(f"{path.name}.sys{system_id}-comp{component_id}.timestamp")
@@ -163,7 +213,7 @@ def state_path_for(key: SigningKey, system_id: int, component_id: int) -> Path |
 
 def streams_path_for(key: SigningKey, system_id: int, component_id: int) -> Path | None:
     """Where a receiver keeps its incoming streams' timestamps: beside the key, per receiving (system, component)."""
-    if not key.source or key.source == "generated":
+    if key.source in _SOURCES_WITHOUT_FILE:
         return None
     path = Path(key.source)
     return path.with_name(f"{path.name}.sys{system_id}-comp{component_id}.streams.timestamp")

@@ -17,7 +17,7 @@ import pytest
 
 from ground.fleet_supervisor import FleetSupervisor, PlanFile, RobotPlan
 from ground.replay_read import read_recording
-from models.fleet import AgentMode
+from models.fleet import WIRE_SEQ_OFFSET, AgentMode
 from models.mission_items import MissionItem
 
 from harness import ENV, ROOT, scenario_file
@@ -37,9 +37,10 @@ def _wait(condition, timeout_s: float, what: str, step=None) -> None:
 
 
 def _reached(path: Path) -> list[int]:
-    """Every MISSION_ITEM_REACHED the agent sent, as its log kept it (a crashed log is salvaged)."""
+    """Every MISSION_ITEM_REACHED the agent sent, as its log kept it (a crashed log is salvaged), numbered as
+    the plan numbers them (on the wire item 0 is home)."""
     recording = read_recording(path)
-    return [m.json()["seq"] for m in recording.messages if m.topic == "/mavlink/tx/MISSION_ITEM_REACHED"]
+    return [m.json()["seq"] - WIRE_SEQ_OFFSET for m in recording.messages if m.topic == "/mavlink/tx/MISSION_ITEM_REACHED"]
 
 
 def _plan(tmp_path: Path, items: list[MissionItem]) -> PlanFile:

@@ -8,7 +8,7 @@ import pytest
 
 from ground.fleet_link import CommandFailed, MissionRejected
 from ground.netem import Impairment, NetemProxy
-from models.fleet import AgentMode
+from models.fleet import AgentMode, RoverMode
 from models.mavlink_io import mavlink
 from models.mission_items import MAV_CMD_DOCK_AND_CHARGE, MissionItem
 from models.scenario import load_document
@@ -93,7 +93,7 @@ POCKET = {  # a free pocket walled off inside the arena: reachable by nobody
     "item, result, words",
     [
         (MissionItem(mavlink.MAV_CMD_NAV_LAND, 0.5, 0.5), mavlink.MAV_MISSION_UNSUPPORTED, "not supported"),
-        (MissionItem(mavlink.MAV_CMD_NAV_WAYPOINT, 0.5, 0.5, frame=mavlink.MAV_FRAME_GLOBAL), mavlink.MAV_MISSION_UNSUPPORTED_FRAME, "frame"),
+        (MissionItem(mavlink.MAV_CMD_NAV_WAYPOINT, 0.5, 0.5, frame=mavlink.MAV_FRAME_BODY_NED), mavlink.MAV_MISSION_UNSUPPORTED_FRAME, "frame"),
         (MissionItem.waypoint(5.0, 0.5), mavlink.MAV_MISSION_INVALID_PARAM5_X, "outside"),
         (MissionItem.waypoint(0.5, -1.0), mavlink.MAV_MISSION_INVALID_PARAM6_Y, "outside"),
         (MissionItem.waypoint(1.0, 0.65), mavlink.MAV_MISSION_INVALID_PARAM5_X, "inside or against w"),
@@ -113,7 +113,8 @@ def test_each_bad_item_gets_its_error_and_a_statustext(fleet, item, result, word
     assert info.value.result == result
     assert info.value.item == 1
     assert words in info.value.reason
-    assert any("mission item 1 rejected" in text for _, _, text in ground.status(1).statustexts)
+    # the text numbers items as a GCS shows them (item 0 is home on the wire)
+    assert any("mission item 2 rejected" in text for _, _, text in ground.status(1).statustexts)
 
 
 def test_commands_arm_start_and_answer_with_the_right_results(fleet):
@@ -139,12 +140,23 @@ def test_commands_arm_start_and_answer_with_the_right_results(fleet):
         ground.command(1, mavlink.MAV_CMD_NAV_TAKEOFF)
     assert info.value.result == mavlink.MAV_RESULT_UNSUPPORTED
     ground.arm(1)
-    ground.command(1, mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(AgentMode.RETURNING))
+    ground.set_mode(1, RoverMode.RTL)  # ArduPilot Rover's mode numbers (models.fleet)
     assert agent.vehicle.state.mode == AgentMode.RETURNING
-    with pytest.raises(CommandFailed):
-        ground.command(1, mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(AgentMode.DEPLETED))
+    for unsupported in (RoverMode.DOCK, 15, 99):  # DOCK is the agent's to choose; GUIDED and nonsense are refused
+        with pytest.raises(CommandFailed) as info:
+            ground.command(1, mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(unsupported))
+        assert info.value.result == mavlink.MAV_RESULT_DENIED
     time.sleep(1.1)
-    assert ground.status(1).mode == AgentMode.RETURNING and ground.status(1).armed  # from the heartbeat
+    status = ground.status(1)
+    assert status.mode == AgentMode.RETURNING and status.rover_mode == RoverMode.RTL and status.armed  # heartbeat
+    ground.set_mode(1, RoverMode.HOLD)
+    assert agent.vehicle.state.mode == AgentMode.PAUSED
+    ground.set_mode(1, RoverMode.AUTO)  # resumes the mission at its current item
+    assert agent.vehicle.state.mode == AgentMode.NAVIGATING
+    ground.command(1, mavlink.MAV_CMD_DO_PAUSE_CONTINUE, 0)
+    assert agent.vehicle.state.mode == AgentMode.PAUSED
+    ground.set_mode(1, RoverMode.MANUAL)
+    assert agent.vehicle.state.mode == AgentMode.READY and agent.vehicle.state.armed
 
 
 def test_a_retransmitted_command_runs_once(fleet):
