@@ -6,6 +6,13 @@
   ground process's CPU per robot (it relays positions to the other 31 as well).
 - **upload**: 100-item mission uploads to one agent, clean and through the netem proxy at
   20 % loss each way; p50 / p99 latency.
+- **sequence numbers**: one agent streaming at 20 Hz through the proxy, clean and at 20 %
+  drop: the loss the ground reads from MAVLink sequence gaps, as every GCS computes it,
+  against the true loss the proxy counted (what the agent sent and what reached the ground);
+  ``seq_loss_error`` is the difference on the clean link (goal 0; it was 0.996 while every
+  packet carried seq 0), ``seq_loss_error_loss20`` at 20 % drop.
+- **stock GCS**: MAVProxy (a dev extra) operates one agent on the warehouse twin as a user
+  would: ``gcs_ops_ok`` of ``gcs_ops_total`` operations worked (``ground.stock_gcs``).
 """
 
 from __future__ import annotations
@@ -62,6 +69,21 @@ def _stop(processes: list[subprocess.Popen]) -> None:
         proc.wait(timeout=20)
 
 
+def _stock_gcs(quick: bool) -> dict[str, float]:
+    """MAVProxy's operations against one agent (``ground.stock_gcs``); none when MAVProxy is not installed."""
+    from ground import stock_gcs
+
+    if stock_gcs.mavproxy_script() is None:
+        print("stock GCS: MAVProxy is not installed (pip install '.[dev]'): gcs_ops not measured", flush=True)
+        return {}
+    results = stock_gcs.run_operations()
+    for name, (ok, detail) in results.items():
+        print(f"stock GCS: {'ok  ' if ok else 'FAIL'} {name}{': ' + detail if detail else ''}", flush=True)
+    ok = sum(1 for good, _ in results.values() if good)
+    print(f"stock GCS: {ok} of {len(results)} MAVProxy operations worked", flush=True)
+    return {"gcs_ops_ok": ok, "gcs_ops_total": len(results)}
+
+
 def _percentile(values: list[float], q: float) -> float:
     ordered = sorted(values)
     return ordered[min(len(ordered) - 1, int(round(q * (len(ordered) - 1))))]
@@ -69,6 +91,24 @@ def _percentile(values: list[float], q: float) -> float:
 
 def _mission(n: int) -> list[MissionItem]:
     return [MissionItem.waypoint(0.3 + 0.01 * (i % 100), 0.3, float(i % 3)) for i in range(n)]
+
+
+def _seq_loss(key: SigningKey, key_path: Path, drop: float, seconds: float) -> tuple[float, float, int]:
+    """(loss from sequence gaps at the ground, true loss counted at the proxy, packets) for one agent."""
+    with FleetLink(key, host="127.0.0.1", port=0) as ground, \
+            NetemProxy(("127.0.0.1", ground.port), Impairment(drop=drop), seed=5) as proxy:
+        agents = _agents(1, proxy.port, key_path, 20.0, seconds + 90)
+        try:
+            ground.wait_for_robots([1], timeout_s=60)
+            time.sleep(1.0)
+            status, up = ground.status(1), proxy.counters.upstream
+            before = (status.messages, status.packets_expected, up.received)
+            time.sleep(seconds)
+            after = (status.messages, status.packets_expected, up.received)
+        finally:
+            _stop(agents)
+    received, expected, sent = (b - a for a, b in zip(before, after))
+    return 1.0 - received / expected, 1.0 - received / sent, sent
 
 
 def run(quick: bool) -> dict[str, float]:
@@ -125,6 +165,12 @@ def run(quick: bool) -> dict[str, float]:
                         lossy_ms.append((time.perf_counter() - start) * 1e3)
                 finally:
                     _stop(agents)
+        for drop, name in ((0.0, "seq_loss_error"), (0.2, "seq_loss_error_loss20")):
+            seq_loss, true_loss, packets = _seq_loss(key, key_path, drop, 6.0 if quick else 30.0)
+            figures[name] = round(abs(seq_loss - true_loss), 5)
+            print(f"sequence numbers at {drop:.0%} drop: a GCS reads {seq_loss:.2%} loss, true loss {true_loss:.2%} "
+                  f"({packets} packets): error {figures[name]:.3%}", flush=True)
+    figures.update(_stock_gcs(quick))
     figures["upload100_p50_ms"] = round(statistics.median(clean_ms), 1)
     figures["upload100_p99_ms"] = round(_percentile(clean_ms, 0.99), 1)
     figures["upload100_loss20_p50_ms"] = round(statistics.median(lossy_ms), 1)

@@ -226,7 +226,7 @@ def run_demo(config: DemoConfig) -> DemoResult:
     plan_file = new_plan_file(out / "plan.json", scenario.name, plan, robot_ids,
                               {"algorithm": plan.algorithm, "seed": config.seed})
     proxy = None
-    with FleetLink(key, host="127.0.0.1", port=0) as link:
+    with FleetLink(key, host="127.0.0.1", port=0, origin=scenario.origin) as link:
         gcs_port = link.port
         if impairment is not None:
             from ground.netem import NetemProxy
@@ -427,7 +427,7 @@ def run(argv: list[str]) -> int:
 
         impairment, seed = parse_netem(args.netem)
         host, port = "127.0.0.1", 0  # the proxy takes --port; the ground sits behind it
-    with FleetLink(key, host=host, port=port) as link:
+    with FleetLink(key, host=host, port=port, origin=scenario.origin) as link:
         if args.netem:
             proxy = NetemProxy(("127.0.0.1", link.port), impairment, seed, listen=(args.host, args.port))
             print(f"ground: fault proxy on udp {args.host}:{args.port} ({args.netem}) -> 127.0.0.1:{link.port}", flush=True)

@@ -33,6 +33,7 @@ from models.errors import EpuckFleetError
 from models.fleet import (AGENT_COMPONENT_ID, AGENT_MODE_VALUE_NAME, DEFAULT_GCS_PORT, GCS_COMPONENT_ID, GCS_SYSTEM_ID,
                           ROVER_MODE_OF, WIRE_SEQ_OFFSET, AgentMode, RoverMode)
 from models.frames import ned_to_world
+from models.geo import GeoOrigin
 from models.mavlink_io import MavCodec, MissionCount, UdpEndpoint, UdpUrl, mavlink
 from models.mission_items import MissionItem
 from models.signing import SigningKey
@@ -161,7 +162,9 @@ class FleetLink:
     """The GCS. Use as a context manager; ``close()`` is safe to call twice."""
 
     def __init__(self, key: SigningKey | None, host: str = "0.0.0.0", port: int = DEFAULT_GCS_PORT,
-                 lost_after_s: float = 3.0, relay_hz: float = 4.0, on_event=None) -> None:
+                 lost_after_s: float = 3.0, relay_hz: float = 4.0, on_event=None, origin: GeoOrigin | None = None) -> None:
+        """``origin`` (the scenario's, ``models.geo``) converts global-frame mission items."""
+        self.origin = origin
         self.endpoint = UdpEndpoint(UdpUrl("in", host, port))
         self.codec = MavCodec(GCS_SYSTEM_ID, GCS_COMPONENT_ID, key, link_id=0)
         self.lost_after_s = lost_after_s
@@ -419,7 +422,8 @@ class FleetLink:
                 retries += 1
                 if sent_any_item and 0 <= last_seq < len(items) and retries <= 2:
                     # our item or the vehicle's next request (or its final ACK) was lost
-                    self._send_to(robot_id, items[last_seq].to_wire(robot_id, AGENT_COMPONENT_ID, last_seq))
+                    self._send_to(robot_id, items[last_seq].to_wire(robot_id, AGENT_COMPONENT_ID, last_seq,
+                                                                             origin=self.origin))
                 else:  # the vehicle may have given the transfer up: start it again
                     sent_any_item, last_seq = False, -1
                     self._send_to(robot_id, count)
@@ -445,7 +449,7 @@ class FleetLink:
             timeout = ITEM_TIMEOUT_S * 4
             sent_any_item = True
             last_seq = seq
-            self._send_to(robot_id, items[seq].to_wire(robot_id, AGENT_COMPONENT_ID, seq))
+            self._send_to(robot_id, items[seq].to_wire(robot_id, AGENT_COMPONENT_ID, seq, origin=self.origin))
 
     def _mission_id_after(self, robot_id: int) -> int:
         return self.status(robot_id).mission_id
@@ -476,7 +480,7 @@ class FleetLink:
                     if message is not None and message.seq == seq:
                         got = message
                 if got is not None:
-                    items.append(MissionItem.from_wire(got))
+                    items.append(MissionItem.from_wire(got, self.origin))
                     break
             else:
                 raise LinkTimeout(robot_id, f"mission download item {seq}")

@@ -53,7 +53,8 @@ from models.mission_items import MissionItem
 from ground.fleet_link import FleetLink, FleetLinkError
 
 PLAN_VERSION = 1
-WAITING_MODES = (AgentMode.FAILSAFE_HOLD, AgentMode.BRIDGE_LOST, AgentMode.DEPLETED, AgentMode.BOOT)
+# PAUSED: an operator pressed HOLD on some GCS; the supervisor leaves the robot to them until it is resumed.
+WAITING_MODES = (AgentMode.FAILSAFE_HOLD, AgentMode.BRIDGE_LOST, AgentMode.DEPLETED, AgentMode.BOOT, AgentMode.PAUSED)
 
 
 @dataclass

@@ -46,6 +46,30 @@ def test_upload_then_download_gives_the_same_items(fleet):
     assert ground.status(1).mission_id == mission_id and ground.status(1).mission_total == 12
 
 
+def test_a_mission_drawn_on_a_map_runs_through_the_scenario_origin(fleet):
+    """Global-frame items (what QGroundControl's Plan view and MAVProxy's wp files carry) are converted
+    through the scenario's geographic origin, checked against the arena, and downloaded as sent."""
+    ground, start = fleet
+    agent = start(1)
+    ground.wait_for_robots([1], 5)
+    origin = agent.vehicle.scenario.origin
+    ground.origin = origin
+    frames = (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT)
+    points = [(0.45, 0.3), (0.8, 0.3), (2.8, 0.2)]
+    items = [MissionItem(mavlink.MAV_CMD_NAV_WAYPOINT, x, y, frame=frame) for (x, y), frame in zip(points, frames)]
+    ground.upload_mission(1, items)
+    for got, (x, y) in zip(agent.vehicle.mission.items, points):  # the agent plans in arena metres
+        assert abs(got.x_m - x) < 0.012 and abs(got.y_m - y) < 0.012  # lat/lon on the wire: 1e-7 deg, ~1.1 cm
+    back = ground.download_mission(1)
+    assert [i.frame for i in back] == list(frames)
+    assert [origin.to_global_e7(i.x_m, i.y_m) for i in back] == [origin.to_global_e7(x, y) for x, y in points]
+    far = MissionItem(mavlink.MAV_CMD_NAV_WAYPOINT, 0.5, 50.0, frame=mavlink.MAV_FRAME_GLOBAL_INT)  # 50 m north
+    with pytest.raises(MissionRejected) as info:
+        ground.upload_mission(1, [items[0], far])
+    assert info.value.item == 1 and "outside" in info.value.reason
+    assert len(agent.vehicle.mission.items) == 3  # the rejected upload left the mission alone
+
+
 def test_a_50_item_upload_survives_20_percent_loss_duplicates_and_reordering(fleet):
     ground, start = fleet
     impairment = Impairment(drop=0.2, duplicate=0.1, reorder=0.1)
