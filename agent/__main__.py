@@ -173,6 +173,7 @@ def _run(args, scenario) -> int:
     with VehicleEndpoint(args.id, scenario, args.gcs, key, params=params, key_path=key_path) as vehicle:
         start = scenario.robot(args.id).start
         vehicle.state.x_m, vehicle.state.y_m, vehicle.state.yaw_rad = start.x_m, start.y_m, start.yaw_rad
+        vehicle.robot_attached = False  # no robot: SYS_STATUS reports none of its sensors healthy
         print(f"agent {args.id}: fleet link to {args.gcs}{' signed, key ' + key.fingerprint() if key else ' UNSIGNED'}; "
               f"no bridge: holding the start pose", file=sys.stderr, flush=True)
         try:

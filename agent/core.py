@@ -17,7 +17,8 @@
 
 Every transition goes out as ``STATUSTEXT``, as the heartbeat's Rover mode and the
 ``AGENT_MODE`` named value (``VehicleEndpoint.set_mode``, ``models.fleet``) and into the MCAP
-log. The parameters a GCS sets (``agent.params``: cruise speed, battery reserve and charge
+log; texts number items as a GCS shows them (the mission's first item is item 1, item 0
+being home on the wire). The parameters a GCS sets (``agent.params``: cruise speed, battery reserve and charge
 target, stop and yield distances) take effect on the next tick. ``MISSION_ITEM_REACHED`` is sent
 when an item is *done* (after its service time or its gripper ACK) and ``MISSION_CURRENT``
 then names the next one.
@@ -502,7 +503,7 @@ class AgentCore:
         mission = self.vehicle.mission
         self.vehicle.bridge_ok = False
         self._say(mavlink.MAV_SEVERITY_CRITICAL, f"bridge lost: no tick from {url} for {silent_s:.1f} s; mission "
-                  f"{mission.mission_id} kept at item {mission.current}/{len(mission.items)}, waiting for the robot")
+                  f"{mission.mission_id} kept at item {mission.current + 1}/{len(mission.items)}, waiting for the robot")
         self._set_mode(AgentMode.BRIDGE_LOST, "no bridge")
 
     def bridge_back(self, silent_s: float) -> None:
@@ -557,12 +558,12 @@ class AgentCore:
         back = grabs[0] - 1 if grabs[0] > 0 and items[grabs[0] - 1].command == mavlink.MAV_CMD_NAV_WAYPOINT else grabs[0]
         mission.reached -= set(range(back, mission.current))
         self._say(mavlink.MAV_SEVERITY_WARNING, f"the twin restarted while we carried a load: it is back at its pick-up; "
-                  f"back to item {back}")
+                  f"back to item {back + 1}")
         mission.set_current(back)
         if self._resume_item is not None:
             self._resume_item = back
         if self.mode in (AgentMode.SERVICING, AgentMode.RESUMING):
-            self._set_mode(AgentMode.NAVIGATING, f"back to item {back}")
+            self._set_mode(AgentMode.NAVIGATING, f"back to item {back + 1}")
 
     def _requests(self) -> None:
         for name, value in self.vehicle.requests:
@@ -802,19 +803,19 @@ class AgentCore:
                     return 0.0, 0.0, None
                 left, right, arrived = self._drive_leg((item.x_m, item.y_m))
                 if arrived:
-                    self._set_mode(AgentMode.SERVICING, f"item {mission.current} reached")
+                    self._set_mode(AgentMode.SERVICING, f"item {mission.current + 1} reached")
                 return left, right, None
             if item.command == mavlink.MAV_CMD_DO_GRIPPER:
                 self._gripper_sent = False
                 self._gripper_tries = self._regrabs = 0
                 self._regrab_xy = None
-                self._set_mode(AgentMode.SERVICING, f"item {mission.current}: gripper")
+                self._set_mode(AgentMode.SERVICING, f"item {mission.current + 1}: gripper")
                 return 0.0, 0.0, None
             if item.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-                self._go_charge(self._home_index(), self.battery.config.target_frac, after="next", why=f"item {mission.current}")
+                self._go_charge(self._home_index(), self.battery.config.target_frac, after="next", why=f"item {mission.current + 1}")
                 return 0.0, 0.0, None
             if item.command == MAV_CMD_DOCK_AND_CHARGE:
-                self._go_charge(int(item.param1), item.param2 / 100.0, after="next", why=f"item {mission.current}")
+                self._go_charge(int(item.param1), item.param2 / 100.0, after="next", why=f"item {mission.current + 1}")
                 return 0.0, 0.0, None
         if mode == AgentMode.SERVICING:
             item = items[mission.current] if mission.current < len(items) else None
@@ -843,7 +844,7 @@ class AgentCore:
                 if self._gripper_result is not None and self._gripper_result != mavlink.MAV_RESULT_ACCEPTED \
                         and self._gripper_holding is grab:
                     # refused, yet the gripper is already as this item wants it: the command ran before a restart
-                    self._event(f"item {mission.current}: gripper already {'holding' if grab else 'empty'}: "
+                    self._event(f"item {mission.current + 1}: gripper already {'holding' if grab else 'empty'}: "
                                 f"counted done (the robot's gripper state)", 3)
                     self._gripper_result = mavlink.MAV_RESULT_ACCEPTED
                 previous = items[mission.current - 1] if mission.current > 0 else None
@@ -852,7 +853,7 @@ class AgentCore:
                     self._regrabs += 1
                     self._regrab_xy = (previous.x_m, previous.y_m)
                     self._gripper_sent = False
-                    self._event(f"item {mission.current}: grab failed; closing in on the pick point to try again", 3)
+                    self._event(f"item {mission.current + 1}: grab failed; closing in on the pick point to try again", 3)
                     return 0.0, 0.0, None
                 if self._gripper_result != mavlink.MAV_RESULT_ACCEPTED:
                     self._gripper_failed(grab)
@@ -862,9 +863,9 @@ class AgentCore:
                 return 0.0, 0.0, None
             if item.command == mavlink.MAV_CMD_NAV_WAYPOINT:  # a hold must be still, at the point, for its whole time
                 if math.dist((x, y), (item.x_m, item.y_m)) > SERVICE_DRIFT_M:
-                    self._event(f"item {mission.current}: pushed off the point; going back", 3)
+                    self._event(f"item {mission.current + 1}: pushed off the point; going back", 3)
                     self.nav.leg = None
-                    self._set_mode(AgentMode.NAVIGATING, f"item {mission.current}: back to the point")
+                    self._set_mode(AgentMode.NAVIGATING, f"item {mission.current + 1}: back to the point")
                     return 0.0, 0.0, None
                 if math.hypot(self.vehicle.state.vx_mps, self.vehicle.state.vy_mps) > HOLD_STILL_MPS:
                     self._phase_started_s = self.now_s  # bumped: the hold starts again
@@ -962,7 +963,7 @@ class AgentCore:
             if target is None or target >= len(items):
                 self._set_mode(AgentMode.NAVIGATING, "resume")
                 return 0.0, 0.0, None
-            self._set_mode(AgentMode.NAVIGATING, f"resuming at item {target}")
+            self._set_mode(AgentMode.NAVIGATING, f"resuming at item {target + 1}")
             return 0.0, 0.0, None
         return 0.0, 0.0, None
 
@@ -987,15 +988,15 @@ class AgentCore:
                     skipped.pop()  # ... nor its pick waypoint
                     break
         what = "failed" if self._gripper_result is not None else "gave no answer"
-        self._say(mavlink.MAV_SEVERITY_ERROR, f"item {first}: {'grab' if grab else 'release'} {what}; giving up "
+        self._say(mavlink.MAV_SEVERITY_ERROR, f"item {first + 1}: {'grab' if grab else 'release'} {what}; giving up "
                   f"item{'s' if len(skipped) > 1 else ''} {', '.join(map(str, skipped))}")
         mission.give_up(skipped)
-        self._set_mode(AgentMode.NAVIGATING, f"item {first} given up")
+        self._set_mode(AgentMode.NAVIGATING, f"item {first + 1} given up")
 
     def _finish_item(self) -> None:
         mission = self.vehicle.mission
         mission.item_reached(mission.current)
-        self._set_mode(AgentMode.NAVIGATING, f"item {mission.current - 1} done")
+        self._set_mode(AgentMode.NAVIGATING, f"item {mission.current} done")
 
     def _done_charging(self) -> None:
         mission = self.vehicle.mission
@@ -1005,7 +1006,7 @@ class AgentCore:
             mission.item_reached(mission.current)
             self._set_mode(AgentMode.NAVIGATING, "charge stop done")
         elif after == "resume":
-            self._set_mode(AgentMode.RESUMING, f"back to item {self._resume_item}")
+            self._set_mode(AgentMode.RESUMING, f"back to item {'?' if self._resume_item is None else self._resume_item + 1}")
         elif after == "hold":
             self._set_mode(AgentMode.FAILSAFE_HOLD, "charged; holding until the link is back")
         else:
@@ -1054,7 +1055,7 @@ class AgentCore:
             return False
         self.counters.battery_returns += 1
         self._resume_item = item_index
-        self._say(mavlink.MAV_SEVERITY_WARNING, f"battery {self.battery.soc_frac:.0%}: item {item_index} and the way "
+        self._say(mavlink.MAV_SEVERITY_WARNING, f"battery {self.battery.soc_frac:.0%}: item {item_index + 1} and the way "
                   f"to a charger need {needed:.0f} J; charging first")
         self._go_charge(index, self._needed_target(item_index), after="resume", why="battery low")
         return True

@@ -116,7 +116,7 @@ def _restore(store: MissionStore, vehicle: VehicleEndpoint, core: AgentCore) -> 
     vehicle.mission.restore(saved.items, saved.mission_id, saved.current, saved.reached, saved.failed)
     core.carrying = saved.carrying
     done = len(saved.reached)
-    core._say(mavlink.MAV_SEVERITY_NOTICE, f"restored mission {saved.mission_id} after a restart: item {saved.current} "
+    core._say(mavlink.MAV_SEVERITY_NOTICE, f"restored mission {saved.mission_id} after a restart: item {saved.current + 1} "
               f"of {len(saved.items)}, {done} done{', carrying' if saved.carrying else ''}")
 
 

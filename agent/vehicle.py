@@ -34,11 +34,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from models.fleet import (AGENT_COMPONENT_ID, AGENT_MODE_VALUE_NAME, COMMANDABLE_ROVER_MODES, DEFAULT_STREAMS_HZ,
-                          GCS_SYSTEM_ID, WIRE_SEQ_OFFSET, AgentMode, RoverMode, base_mode, rover_mode, system_status)
-from models.frames import world_to_ned, yaw_world_to_ned
+                          GCS_SYSTEM_ID, MISSION_MODES, WIRE_SEQ_OFFSET, AgentMode, RoverMode, base_mode, rover_mode,
+                          system_status)
+from models.frames import ned_to_world, world_to_ned, yaw_world_to_ned
 from models.errors import ConfigError
 from models.mavlink_io import MavCodec, ProtocolVersion, UdpEndpoint, mavlink
-from models.mission_items import MissionItem
+from models.mission_items import GLOBAL_FRAMES, MissionItem
 from models.scenario import Scenario
 from models.signing import SigningKey
 
@@ -183,6 +184,8 @@ class VehicleEndpoint:
         self.arm_blocker: str | None = None  # why arming is refused (e.g. a model failed its card check)
         self._bridge_ok = True  # ticks arrive from the robot (the twin or its driver); SYS_STATUS health says so
         self._bridge_lost_wall_s = 0.0
+        self.robot_attached = True  # False: no robot behind this link at all (``--bridge none``): nothing is healthy
+        self._after_ack: list = []  # a command's reply (HOME_POSITION, ...), sent after its COMMAND_ACK
         self.log_hook = None  # called as log_hook("tx" | "rx", message) for every MAVLink message
         self._closed = False
         params.on_change(self._apply_param)
@@ -326,7 +329,9 @@ class VehicleEndpoint:
         present = (mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
                    | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_SENSOR_PROXIMITY
                    | mavlink.MAV_SYS_STATUS_AHRS)
-        healthy = present if self.bridge_ok else 0
+        healthy = present if self.bridge_ok and self.robot_attached else 0
+        healthy |= mavlink.MAV_SYS_STATUS_GEOFENCE  # no fence, so none breached: ArduPilot sets this bit so, and
+        # MAVProxy's fence module announces "fence breach" when it is clear
         if self.bridge_ok and self.state.mode == AgentMode.DEPLETED:
             healthy &= ~mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
         return present, healthy
@@ -426,8 +431,12 @@ class VehicleEndpoint:
             if message.target_system == 0:  # a request (a reply names its requester)
                 self._send(mavlink.MAVLink_ping_message(message.time_usec, message.seq, message.get_srcSystem(),
                                                         message.get_srcComponent()))
-        elif kind == "SET_HOME_POSITION":
-            self._set_home(message.latitude, message.longitude)
+        elif kind == "SET_HOME_POSITION":  # no ACK for this message: the new HOME_POSITION answers it
+            self._after_ack = []
+            self._set_home(*self.scenario.origin.to_local_e7(message.latitude, message.longitude))
+            for reply in self._after_ack:
+                self._send(reply)
+            self._after_ack = []
         elif kind == "SETUP_SIGNING":
             accepted, text = handle_setup_signing(self.codec, self.key_path, message)
             self.statustext(mavlink.MAV_SEVERITY_NOTICE if accepted else mavlink.MAV_SEVERITY_WARNING, text)
@@ -446,9 +455,13 @@ class VehicleEndpoint:
         if message.confirmation > 0 and previous and now - previous[0] < RETRANSMIT_WINDOW_S:
             self._ack(message, previous[1])  # a retransmission: same answer, not run twice
             return
+        self._after_ack = []
         result = self._execute(message)
         self._last_command[key] = (now, result)
         self._ack(message, result)
+        for reply in self._after_ack:  # what a command asked for comes after its ACK, as ArduPilot sends it
+            self._send(reply)
+        self._after_ack = []
 
     # -- modes (ArduPilot Rover's: models.fleet) ------------------------------------------
 
@@ -515,12 +528,8 @@ class VehicleEndpoint:
         x, y = self.home_xy
         return MissionItem(mavlink.MAV_CMD_NAV_WAYPOINT, x, y, frame=mavlink.MAV_FRAME_GLOBAL, alt_m=self.scenario.origin.alt_m)
 
-    def _set_home(self, lat_e7: int, lon_e7: int, current: bool = False) -> int:
-        """Home is a charger (the robot returns there to charge): the one nearest the point given."""
-        if current:
-            x, y = self.state.x_m, self.state.y_m
-        else:
-            x, y = self.scenario.origin.to_local_e7(lat_e7, lon_e7)
+    def _set_home(self, x: float, y: float) -> int:
+        """Home is a charger (the robot returns there to charge): the one nearest the point (x, y) [m] given."""
         arena = self.scenario.arena
         if not (-0.5 <= x <= arena.width_m + 0.5 and -0.5 <= y <= arena.height_m + 0.5):
             self.statustext(mavlink.MAV_SEVERITY_WARNING, f"set home refused: ({x:.2f}, {y:.2f}) m is outside the "
@@ -530,7 +539,7 @@ class VehicleEndpoint:
         self.home_charger = index
         self.statustext(mavlink.MAV_SEVERITY_INFO, f"home set to charger {self.scenario.chargers[index].id} "
                         f"(the nearest to ({x:.2f}, {y:.2f}) m)")
-        self._send(self._home_position())
+        self._after_ack.append(self._home_position())
         return mavlink.MAV_RESULT_ACCEPTED
 
     def _execute(self, m) -> int:
@@ -574,8 +583,16 @@ class VehicleEndpoint:
                                 "MAV_MODE_FLAG_CUSTOM_MODE_ENABLED in param1")
                 return mavlink.MAV_RESULT_DENIED
             return self._set_rover_mode(m.param2)
-        if c == mavlink.MAV_CMD_DO_PAUSE_CONTINUE:  # param1 = 0 pause (HOLD), 1 continue (AUTO)
-            return self._set_rover_mode(RoverMode.AUTO if int(m.param1) == 1 else RoverMode.HOLD)
+        if c == mavlink.MAV_CMD_DO_PAUSE_CONTINUE:  # param1 = 0 pause (HOLD), 1 continue (AUTO): as ArduPilot,
+            if int(m.param1) == 1:  # only a running mission pauses and only a paused one continues
+                if s.mode != AgentMode.PAUSED:
+                    self.statustext(mavlink.MAV_SEVERITY_WARNING, f"continue refused: not paused ({s.mode.label})")
+                    return mavlink.MAV_RESULT_DENIED
+                return self._set_rover_mode(RoverMode.AUTO)
+            if s.mode not in MISSION_MODES:
+                self.statustext(mavlink.MAV_SEVERITY_WARNING, f"pause refused: no mission running ({s.mode.label})")
+                return mavlink.MAV_RESULT_DENIED
+            return self._set_rover_mode(RoverMode.HOLD)
         if c == mavlink.MAV_CMD_NAV_LOITER_UNLIM:  # pymavlink's set_mode_loiter: a rover holds
             return self._set_rover_mode(RoverMode.HOLD)
         if c == mavlink.MAV_CMD_DO_SET_MISSION_CURRENT:  # param1 = item (wire numbering)
@@ -588,17 +605,23 @@ class VehicleEndpoint:
             if not ok:
                 self.statustext(mavlink.MAV_SEVERITY_WARNING, f"change speed refused: {reason}")
             return mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_DENIED
-        if c == mavlink.MAV_CMD_DO_SET_HOME:  # param1 = 1: here; else param5/6 = lat/lon
-            lat, lon = _lat_lon_e7(m)
-            return self._set_home(lat, lon, current=int(m.param1) == 1)
+        if c == mavlink.MAV_CMD_DO_SET_HOME:  # param1 = 1: here; else param5/6 = where (lat/lon, or local NED)
+            if int(m.param1) == 1:
+                return self._set_home(s.x_m, s.y_m)
+            point = _command_point(m, self.scenario.origin)
+            if point is None:
+                self.statustext(mavlink.MAV_SEVERITY_WARNING, f"set home refused: frame {m.frame} is not supported "
+                                f"(use a global frame or MAV_FRAME_LOCAL_NED)")
+                return mavlink.MAV_RESULT_DENIED
+            return self._set_home(*point)
         if c == mavlink.MAV_CMD_GET_HOME_POSITION:
-            self._send(self._home_position())
+            self._after_ack.append(self._home_position())
             return mavlink.MAV_RESULT_ACCEPTED
         if c == mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION:
-            self._send(self._telemetry(ProtocolVersion.id))
+            self._after_ack.append(self._telemetry(ProtocolVersion.id))
             return mavlink.MAV_RESULT_ACCEPTED
         if c == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            self._send(self._autopilot_version())
+            self._after_ack.append(self._autopilot_version())
             return mavlink.MAV_RESULT_ACCEPTED
         if c == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             msg_id, interval_us = int(m.param1), m.param2
@@ -616,7 +639,7 @@ class VehicleEndpoint:
             message = self._telemetry(int(m.param1))
             if message is None:
                 return mavlink.MAV_RESULT_DENIED
-            self._send(message)
+            self._after_ack.append(message)
             return mavlink.MAV_RESULT_ACCEPTED
         return mavlink.MAV_RESULT_UNSUPPORTED
 
@@ -726,9 +749,15 @@ class _CommandInt:
         return self._message.get_srcComponent()
 
 
-def _lat_lon_e7(m) -> tuple[int, int]:
-    """Latitude and longitude [1e-7 deg] from param5 / param6: integers in a ``COMMAND_INT``, degrees in a
-    ``COMMAND_LONG``."""
-    if isinstance(m, _CommandInt):
-        return int(m.param5), int(m.param6)
-    return int(round(m.param5 * 1e7)), int(round(m.param6 * 1e7))
+def _command_point(m, origin) -> tuple[float, float] | None:
+    """World (x, y) [m] of a command's param5 / param6: in a ``COMMAND_INT``, as its frame says (global:
+    latitude / longitude x 1e7; ``MAV_FRAME_LOCAL_NED``: north / east in m x 1e4); in a ``COMMAND_LONG``,
+    latitude / longitude in degrees (it has no frame). None for another frame."""
+    if not isinstance(m, _CommandInt):
+        return origin.to_local(m.param5, m.param6)
+    if m.frame in GLOBAL_FRAMES:
+        return origin.to_local_e7(int(m.param5), int(m.param6))
+    if m.frame == mavlink.MAV_FRAME_LOCAL_NED:
+        x, y, _ = ned_to_world(m.param5 / 1e4, m.param6 / 1e4)
+        return x, y
+    return None

@@ -1,13 +1,14 @@
 """``python -m ground bench link``: the fleet link under load, clean and lossy.
 
 - **telemetry**: 32 agent processes (``python -m agent --bridge none``, signed) stream all
-  five telemetry messages at 10 Hz each to one ground for 60 s (``--quick``: 8 s);
+  eight telemetry messages at 10 Hz each to one ground for 60 s (``--quick``: 5 s);
   loss from MAVLink sequence gaps at the ground (``telemetry_loss_32x10hz``), and the
   ground process's CPU per robot (it relays positions to the other 31 as well).
 - **upload**: 100-item mission uploads to one agent, clean and through the netem proxy at
   20 % loss each way; p50 / p99 latency.
 - **sequence numbers**: one agent streaming at 20 Hz through the proxy, clean and at 20 %
-  drop: the loss the ground reads from MAVLink sequence gaps, as every GCS computes it,
+  drop: the loss the ground reads from MAVLink sequence gaps, counted as pymavlink and
+  MAVProxy count it (a repeated number is a lap of 255 lost),
   against the true loss the proxy counted (what the agent sent and what reached the ground);
   ``seq_loss_error`` is the difference on the clean link (goal 0; it was 0.996 while every
   packet carried seq 0), ``seq_loss_error_loss20`` at 20 % drop.
@@ -27,6 +28,7 @@ from pathlib import Path
 
 from ground.fleet_link import FleetLink
 from ground.netem import Impairment, NetemProxy
+from models.fleet import DEFAULT_STREAMS_HZ
 from models.mission_items import MissionItem
 from models.signing import SigningKey
 
@@ -93,28 +95,34 @@ def _mission(n: int) -> list[MissionItem]:
     return [MissionItem.waypoint(0.3 + 0.01 * (i % 100), 0.3, float(i % 3)) for i in range(n)]
 
 
-def _seq_loss(key: SigningKey, key_path: Path, drop: float, seconds: float) -> tuple[float, float, int]:
-    """(loss from sequence gaps at the ground, true loss counted at the proxy, packets) for one agent."""
+def _seq_loss(key: SigningKey, key_path: Path, drops: tuple[float, ...], seconds: float) -> list[tuple[float, float, int]]:
+    """For one agent streaming through the proxy at each drop rate in turn: (loss the ground reads from
+    sequence gaps, true loss counted at the proxy, packets the agent sent)."""
+    out = []
     with FleetLink(key, host="127.0.0.1", port=0) as ground, \
-            NetemProxy(("127.0.0.1", ground.port), Impairment(drop=drop), seed=5) as proxy:
-        agents = _agents(1, proxy.port, key_path, 20.0, seconds + 90)
+            NetemProxy(("127.0.0.1", ground.port), Impairment(), seed=5) as proxy:
+        agents = _agents(1, proxy.port, key_path, 20.0, seconds * len(drops) + 90)
         try:
             ground.wait_for_robots([1], timeout_s=60)
-            time.sleep(1.0)
             status, up = ground.status(1), proxy.counters.upstream
-            before = (status.messages, status.packets_expected, up.received)
-            time.sleep(seconds)
-            after = (status.messages, status.packets_expected, up.received)
+            for drop in drops:
+                proxy.impairment.drop = drop
+                time.sleep(0.5)  # what was in flight at the old rate has arrived
+                before = (status.messages, status.packets_expected, status.seq_repeats, up.received)
+                time.sleep(seconds)
+                after = (status.messages, status.packets_expected, status.seq_repeats, up.received)
+                received, expected, repeats, sent = (b - a for a, b in zip(before, after))
+                expected += 255 * repeats  # as pymavlink / MAVProxy count a repeated number: a whole lap lost
+                out.append((1.0 - received / expected, 1.0 - received / sent, sent))
         finally:
             _stop(agents)
-    received, expected, sent = (b - a for a, b in zip(before, after))
-    return 1.0 - received / expected, 1.0 - received / sent, sent
+    return out
 
 
 def run(quick: bool) -> dict[str, float]:
     figures: dict[str, float] = {}
     robots, hz = 32, 10.0
-    measure_s = 8.0 if quick else 60.0
+    measure_s = 5.0 if quick else 60.0
     with tempfile.TemporaryDirectory() as tmp:
         key_path = Path(tmp) / "bench.key"
         key = SigningKey.generate()
@@ -137,7 +145,7 @@ def run(quick: bool) -> dict[str, float]:
         figures["telemetry_msgs_per_s"] = round(received / wall, 1)
         figures["ground_cpu_share_per_robot"] = round(cpu / wall / robots, 5)
         figures["relayed_per_s"] = round(ground.stats.relayed / max(wall, 1e-9), 1)
-        print(f"telemetry: {robots} agents x 5 streams x {hz:g} Hz for {measure_s:g} s: {received} of {expected} packets "
+        print(f"telemetry: {robots} agents x {len(DEFAULT_STREAMS_HZ)} streams x {hz:g} Hz for {measure_s:g} s: {received} of {expected} packets "
               f"(loss {figures['telemetry_loss_32x10hz']:.3%}), ground CPU {cpu / wall:.1%} "
               f"({figures['ground_cpu_share_per_robot']:.3%} per robot)", flush=True)
 
@@ -165,8 +173,9 @@ def run(quick: bool) -> dict[str, float]:
                         lossy_ms.append((time.perf_counter() - start) * 1e3)
                 finally:
                     _stop(agents)
-        for drop, name in ((0.0, "seq_loss_error"), (0.2, "seq_loss_error_loss20")):
-            seq_loss, true_loss, packets = _seq_loss(key, key_path, drop, 6.0 if quick else 30.0)
+        drops = {"seq_loss_error": 0.0, "seq_loss_error_loss20": 0.2}
+        measured = _seq_loss(key, key_path, tuple(drops.values()), 3.0 if quick else 30.0)
+        for (name, drop), (seq_loss, true_loss, packets) in zip(drops.items(), measured):
             figures[name] = round(abs(seq_loss - true_loss), 5)
             print(f"sequence numbers at {drop:.0%} drop: a GCS reads {seq_loss:.2%} loss, true loss {true_loss:.2%} "
                   f"({packets} packets): error {figures[name]:.3%}", flush=True)

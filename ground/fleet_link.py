@@ -129,6 +129,7 @@ class RobotStatus:
     messages: int = 0
     packets_expected: int = 0  # from MAVLink sequence numbers: received + gaps
     last_seq: int | None = None
+    seq_repeats: int = 0  # packets with the sequence number of the one before (a duplicate, or a sender that never counts)
     last_relay_ms: int = -(10**12)  # robot time of the last relayed position
     inbox: "queue.Queue" = field(default_factory=queue.Queue, repr=False)
 
@@ -260,6 +261,7 @@ class FleetLink:
             seq = message.get_seq()
             gap = 1 if status.last_seq is None else (seq - status.last_seq) % 256
             status.packets_expected += gap if 0 < gap < 200 else 1  # a big jump: a restart or a late duplicate
+            status.seq_repeats += gap == 0  # pymavlink and MAVProxy count 255 lost for each of these
             status.last_seq = seq
         if kind == "HEARTBEAT":
             status.last_seen_s = now

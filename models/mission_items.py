@@ -146,9 +146,10 @@ def check_item(item: MissionItem, scenario: Scenario, robot_id: int) -> tuple[in
         if not 0 <= item.param1 <= MAX_SERVICE_S:
             return mavlink.MAV_MISSION_INVALID_PARAM1, f"service time {item.param1:g} s must be in [0, {MAX_SERVICE_S:g}] s"
         grid = scenario.grid
-        inside_x = 0 <= item.x_m <= scenario.arena.width_m
-        if not (inside_x and 0 <= item.y_m <= scenario.arena.height_m):
-            code = mavlink.MAV_MISSION_INVALID_PARAM6_Y if inside_x else mavlink.MAV_MISSION_INVALID_PARAM5_X
+        inside_north = 0 <= item.y_m <= scenario.arena.height_m
+        if not (inside_north and 0 <= item.x_m <= scenario.arena.width_m):
+            # the code names the wire field: x (param5) is north (latitude), y (param6) east (longitude)
+            code = mavlink.MAV_MISSION_INVALID_PARAM6_Y if inside_north else mavlink.MAV_MISSION_INVALID_PARAM5_X
             return code, (
                 f"({item.x_m:g}, {item.y_m:g}) m is outside the {scenario.arena.width_m:g} x {scenario.arena.height_m:g} m arena"
             )

@@ -118,8 +118,8 @@ POCKET = {  # a free pocket walled off inside the arena: reachable by nobody
     [
         (MissionItem(mavlink.MAV_CMD_NAV_LAND, 0.5, 0.5), mavlink.MAV_MISSION_UNSUPPORTED, "not supported"),
         (MissionItem(mavlink.MAV_CMD_NAV_WAYPOINT, 0.5, 0.5, frame=mavlink.MAV_FRAME_BODY_NED), mavlink.MAV_MISSION_UNSUPPORTED_FRAME, "frame"),
-        (MissionItem.waypoint(5.0, 0.5), mavlink.MAV_MISSION_INVALID_PARAM5_X, "outside"),
-        (MissionItem.waypoint(0.5, -1.0), mavlink.MAV_MISSION_INVALID_PARAM6_Y, "outside"),
+        (MissionItem.waypoint(5.0, 0.5), mavlink.MAV_MISSION_INVALID_PARAM6_Y, "outside"),  # east: wire y
+        (MissionItem.waypoint(0.5, -1.0), mavlink.MAV_MISSION_INVALID_PARAM5_X, "outside"),  # north: wire x
         (MissionItem.waypoint(1.0, 0.65), mavlink.MAV_MISSION_INVALID_PARAM5_X, "inside or against w"),
         (MissionItem.waypoint(1.2, 0.65), mavlink.MAV_MISSION_INVALID_PARAM5_X, "cannot be reached"),
         (MissionItem.waypoint(0.5, 0.5, -3.0), mavlink.MAV_MISSION_INVALID_PARAM1, "service time"),
