@@ -28,10 +28,10 @@ overwritten: it is evidence, and losing it would lose the mission twice.
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from models.durable import move_aside, write_atomic
 from models.errors import EpuckFleetError
 from models.mission_items import MissionItem
 
@@ -96,7 +96,7 @@ class MissionStore:
         try:
             saved = SavedMission.from_json(json.loads(self.path.read_text(encoding="utf-8")))
         except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as error:
-            self.damaged = self._move_aside()
+            self.damaged = move_aside(self.path)
             self.reason = f"{self.path}: unreadable state ({type(error).__name__}: {error}); moved to {self.damaged}"
             return None
         if saved.robot_id != self.robot_id or saved.scenario != self.scenario:
@@ -105,31 +105,9 @@ class MissionStore:
                 f"{self.robot_id}'s in {self.scenario!r}; pass --state with another file (or delete this one)")
         return saved
 
-    def _move_aside(self) -> Path:
-        n = 1
-        while self.path.with_name(f"{self.path.name}.damaged-{n}").exists():
-            n += 1
-        target = self.path.with_name(f"{self.path.name}.damaged-{n}")
-        os.replace(self.path, target)
-        return target
-
     def save(self, state: SavedMission) -> None:
         """Write ``state`` atomically and durably (tmp, fsync, rename, fsync the folder)."""
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        data = (json.dumps(state.to_json(), indent=1) + "\n").encode("utf-8")
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-        try:
-            os.write(fd, data)
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        os.replace(tmp, self.path)
-        folder = os.open(self.path.parent, os.O_RDONLY)
-        try:
-            os.fsync(folder)
-        finally:
-            os.close(folder)
+        write_atomic(self.path, (json.dumps(state.to_json(), indent=1) + "\n").encode("utf-8"))
         self.saves += 1
 
 

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import struct
 import sys
 from collections.abc import Callable, Mapping, Sequence
@@ -40,6 +39,7 @@ from pathlib import Path
 from typing import Literal
 
 from models.constants import EPUCK
+from models.durable import move_aside, write_atomic
 from models.errors import ConfigError
 from models.mavlink_io import Message, mavlink
 
@@ -196,35 +196,6 @@ def markdown_table(specs: Sequence[ParamSpec] | None = None) -> str:
     return "\n".join(rows) + "\n"
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` at ``path`` so a reader sees the old file or the new one, whenever we die."""
-    # The same steps as MissionStore.save; a shared helper would be their common home.
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-    try:
-        os.write(fd, data)
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-    os.replace(tmp, path)
-    folder = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(folder)
-    finally:
-        os.close(folder)
-
-
-def _move_aside(path: Path) -> Path:
-    """Rename an unreadable file to the first free ``NAME.damaged-N``: it is evidence, never overwritten."""
-    n = 1
-    while path.with_name(f"{path.name}.damaged-{n}").exists():
-        n += 1
-    target = path.with_name(f"{path.name}.damaged-{n}")
-    os.replace(path, target)
-    return target
-
-
 class ParamTable:
     """The parameters' current values, saved in ``path`` (JSON) when there is one.
 
@@ -344,7 +315,7 @@ class ParamTable:
                 raise ValueError("expected \"params\" to be an object of NAME: number")
             return params
         except (OSError, UnicodeDecodeError, ValueError) as error:
-            self.damaged = _move_aside(self.path)
+            self.damaged = move_aside(self.path)
             self.warn(f"{self.path}: unreadable parameter file ({type(error).__name__}: {error}); "
                       f"moved to {self.damaged}; using the defaults")
             return None
@@ -389,7 +360,7 @@ class ParamTable:
         assert self.path is not None
         ordered = {name: saved[name] for name in self._names if name in saved}
         data = json.dumps({"version": FILE_VERSION, "params": ordered}, indent=1) + "\n"
-        _write_atomic(self.path, data.encode("utf-8"))
+        write_atomic(self.path, data.encode("utf-8"))
 
 
 class ParamService:

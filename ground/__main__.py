@@ -24,7 +24,7 @@ BENCH_SUITES: dict[str, tuple[str, str]] = {
     "twin": ("ground.bench_twin:run", "real-time factor of the twin: bare physics, in-process, lockstep bridge processes"),
     "fleet": ("ground.bench_fleet:run", "the demo at 3, 5 and 8 robots, 5 seeds each: success, depletions, collisions, energy, rtf"),
     "agent": ("ground.bench_agent:run", "the agent: tick latency per stage, A* fallback rate, mission success over seeded missions"),
-    "link": ("ground.bench_link:run", "fleet link: 32 agents' telemetry loss, ground CPU, 100-item upload latency clean and at 20 % loss"),
+    "link": ("ground.bench_link:run", "fleet link: telemetry loss, ground CPU, upload latency, seq-number loss error, MAVProxy operations"),
     "planning": ("ground.bench_planning:run", "learned planners: PDQN vs DQN steps, generalisation, paper-2 models, ONNX latency"),
     "coop-perception": ("ground.bench_coop:run", "MADDPG vs independent DDPG (reach, collisions), ViT vs CNN (F1, range over IR), ViT latency"),
     "chaos": ("ground.bench_chaos:run", "faults in real fleet runs (agent, ground, twin killed; lossy link; replay; soak), judged by the twin"),
@@ -35,7 +35,8 @@ BENCH_SUITES: dict[str, tuple[str, str]] = {
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("ground.demo:demo", "the fleet end to end: twin, agents and ground as processes, MOPFOA, live view, summary"),
     "run": ("ground.demo:run", "attach to a running fleet (twin and agents started by hand): schedule, dispatch, watch"),
-    "keygen": ("ground.keys:main", "write a new MAVLink signing key file (mode 0600)"),
+    "keygen": ("ground.keys:main", "write a new MAVLink signing key file (mode 0600), random or from a GCS passphrase"),
+    "waypoints": ("ground.stock_gcs:waypoints_main", "write a QGC WPL mission file (MAVProxy `wp load`, QGroundControl) from arena points"),
     "netem": ("ground.netem:main", "run a seeded fault-injecting UDP proxy (drop, duplicate, reorder, delay, corrupt)"),
     "train": ("ground.train_dqn:main", "train a PDQN or DQN planner (presets: pdqn-general, dqn-general, paper2-dqn)"),
     "export": ("ground.export:main", "export a trained Q-network to ONNX with its model card (checked, parity 1e-5)"),

@@ -89,6 +89,12 @@ class MissionRejected(FleetLinkError):
         super().__init__(f"robot {robot_id}: {where} rejected with {name}{': ' + reason if reason else ''}")
 
 
+class ParamRefused(FleetLinkError):
+    def __init__(self, robot_id: int, name: str, value: float, kept: float, reason: str) -> None:
+        self.robot_id, self.name, self.value, self.kept, self.reason = robot_id, name, value, kept, reason
+        super().__init__(f"robot {robot_id}: {name} = {value:g} refused, it keeps {kept:g}{': ' + reason if reason else ''}")
+
+
 class CommandFailed(FleetLinkError):
     def __init__(self, robot_id: int, command: int, result: int) -> None:
         self.robot_id, self.command, self.result = robot_id, command, result
@@ -312,7 +318,7 @@ class FleetLink:
                 status.statustexts.append((now, message.severity, text))
                 del status.statustexts[:-200]
                 self.on_event(source, text)
-        if kind in MISSION_PROTOCOL or kind == "COMMAND_ACK":
+        if kind in MISSION_PROTOCOL or kind in ("COMMAND_ACK", "PARAM_VALUE"):
             if getattr(message, "target_system", GCS_SYSTEM_ID) in (0, GCS_SYSTEM_ID):
                 status.inbox.put(message)
 
@@ -536,6 +542,40 @@ class FleetLink:
 
     def return_to_charger(self, robot_id: int) -> None:
         self.command(robot_id, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+
+    def get_param(self, robot_id: int, name: str) -> float:
+        """A parameter's value as the robot answers ``PARAM_REQUEST_READ`` (``agent.params``)."""
+        request = mavlink.MAVLink_param_request_read_message(robot_id, AGENT_COMPONENT_ID, name.encode(), -1)
+        return self._param_exchange(robot_id, name, request).param_value
+
+    def set_param(self, robot_id: int, name: str, value: float) -> float:
+        """Set a parameter with ``PARAM_SET``; the value the robot then holds. Raises ``ParamRefused`` when it
+        answers with another value (out of range, read-only: its ``STATUSTEXT`` says why)."""
+        request = mavlink.MAVLink_param_set_message(robot_id, AGENT_COMPONENT_ID, name.encode(), float(value),
+                                                    mavlink.MAV_PARAM_TYPE_REAL32)
+        since = time.monotonic()
+        got = self._param_exchange(robot_id, name, request).param_value
+        if abs(got - value) > 1e-6 * max(1.0, abs(value)):
+            time.sleep(0.05)  # the STATUSTEXT with the reason travels with the answer
+            raise ParamRefused(robot_id, name, value, got, self._last_text(robot_id, since, mavlink.MAV_SEVERITY_WARNING))
+        return got
+
+    def _param_exchange(self, robot_id: int, name: str, request):
+        self._drain_inbox(robot_id)
+        for _ in range(MAX_RETRIES + 1):
+            self._send_to(robot_id, request)
+            deadline = time.monotonic() + COMMAND_TIMEOUT_S
+            while time.monotonic() < deadline:
+                answer = self._receive(robot_id, {"PARAM_VALUE"}, deadline - time.monotonic())
+                if answer is not None and _text(answer.param_id) == name:
+                    return answer
+        raise LinkTimeout(robot_id, f"parameter {name}")
+
+    def _last_text(self, robot_id: int, since_s: float, severity: int) -> str:
+        for t, level, text in reversed(self.status(robot_id).statustexts):
+            if t >= since_s and level <= severity:
+                return text
+        return ""
 
     def set_message_interval(self, robot_id: int, message_id: int, hz: float) -> None:
         interval = -1.0 if hz <= 0 else 1e6 / hz

@@ -299,10 +299,11 @@ def write_waypoint_file(path: Path, scenario, robot_id: int, points) -> None:
     """A QGC WPL 110 file as MAVProxy and QGroundControl write them: item 0 home (the robot's home charger),
     then ``points`` (world metres) as ``NAV_WAYPOINT`` in ``MAV_FRAME_GLOBAL_RELATIVE_ALT`` (3)."""
     home = scenario.charger(scenario.robot(robot_id).home_charger).pose.xy
-    rows = [(0, 1, 0, *scenario.origin.to_global(*home))]
-    rows += [(i + 1, 0, 3, *scenario.origin.to_global(x, y)) for i, (x, y) in enumerate(points)]
+    rows = [(0, 1, 0, *scenario.origin.to_global(*home), scenario.origin.alt_m)]  # home: frame GLOBAL, alt AMSL
+    rows += [(i + 1, 0, 3, *scenario.origin.to_global(x, y), 0.0) for i, (x, y) in enumerate(points)]
     lines = ["QGC WPL 110"] + ["\t".join([str(seq), str(current), str(frame), "16", "0", "0", "0", "0",
-                                          f"{lat:.8f}", f"{lon:.8f}", "0", "1"]) for seq, current, frame, lat, lon in rows]
+                                          f"{lat:.8f}", f"{lon:.8f}", f"{alt:g}", "1"])
+                               for seq, current, frame, lat, lon, alt in rows]
     path.write_text("\n".join(lines) + "\n")
 
 
@@ -433,3 +434,45 @@ def run_operations(timeout_s: float = 240.0) -> dict[str, tuple[bool, str]]:
             finally:
                 fleet.stop()
     return results
+
+
+def waypoints_main(argv: list[str]) -> int:
+    """``python -m ground waypoints``: a QGC WPL 110 mission file for a stock GCS from arena points."""
+    import argparse
+
+    from models import cli_args
+    from models.mission_items import MissionItem, check_item
+    from models.mavlink_io import mavlink
+    from models.scenario import load_scenario
+
+    parser = argparse.ArgumentParser(
+        prog="python -m ground waypoints",
+        description="Write a QGC WPL 110 waypoint file (what MAVProxy's `wp load` and QGroundControl read) from "
+                    "points in the arena's metres, placed on the map through the scenario's geographic origin: "
+                    "item 0 is the robot's home charger, then one NAV_WAYPOINT per point in "
+                    "MAV_FRAME_GLOBAL_RELATIVE_ALT. Each point is checked as the agent will check it.")
+    parser.add_argument("points", nargs="+", metavar="X,Y", help="world x (east) and y (north) [m] of each waypoint")
+    parser.add_argument("--scenario", default="warehouse", help="scenario file or shipped name (default: %(default)s)")
+    parser.add_argument("--robot", type=cli_args.int_range(1, 250, "robot id"), default=1,
+                        help="whose home charger is item 0, and from whose start the points must be reachable "
+                             "(default: %(default)s)")
+    parser.add_argument("--out", "-o", type=cli_args.output_file, required=True, help="the waypoint file to write")
+    args = parser.parse_args(argv)
+    scenario = load_scenario(args.scenario)
+    if args.robot not in [r.id for r in scenario.robots]:
+        parser.error(f"robot {args.robot} is not in scenario {scenario.name}")
+    points = []
+    for i, text in enumerate(args.points):
+        try:
+            x, y = (float(v) for v in text.split(","))
+        except ValueError:
+            parser.error(f"point {i + 1} {text!r}: expected X,Y in metres, e.g. 0.4,0.3")
+        result, reason = check_item(MissionItem.waypoint(x, y), scenario, args.robot)
+        if result != mavlink.MAV_MISSION_ACCEPTED:
+            parser.error(f"point {i + 1} {text!r}: {reason}")
+        points.append((x, y))
+    write_waypoint_file(Path(args.out), scenario, args.robot, points)
+    origin = scenario.origin
+    print(f"{args.out}: home + {len(points)} waypoints on the map of {scenario.name} (origin {origin.lat_deg:.6f}, "
+          f"{origin.lon_deg:.6f}); in MAVProxy: wp load {args.out}")
+    return 0

@@ -150,8 +150,10 @@ def check_item(item: MissionItem, scenario: Scenario, robot_id: int) -> tuple[in
         if not (inside_north and 0 <= item.x_m <= scenario.arena.width_m):
             # the code names the wire field: x (param5) is north (latitude), y (param6) east (longitude)
             code = mavlink.MAV_MISSION_INVALID_PARAM6_Y if inside_north else mavlink.MAV_MISSION_INVALID_PARAM5_X
+            where = " (its latitude/longitude through the scenario's origin)" if item.is_global else ""
             return code, (
-                f"({item.x_m:g}, {item.y_m:g}) m is outside the {scenario.arena.width_m:g} x {scenario.arena.height_m:g} m arena"
+                f"({item.x_m:g}, {item.y_m:g}) m{where} is outside the {scenario.arena.width_m:g} x "
+                f"{scenario.arena.height_m:g} m arena"
             )
         if not grid.is_free_xy(item.x_m, item.y_m):
             blocker = next((o.id for o in scenario.obstacles if float(o.distance_to(item.x_m, item.y_m)) < 0.05), "the wall")

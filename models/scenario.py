@@ -10,6 +10,9 @@ A document looks like ``models/scenarios/warehouse.yaml``; field names carry the
 an explicit unit of the same dimension (``"30 cm"``). ``load_scenario`` accepts a path, a
 shipped name (``warehouse``) or a generator spec (``random:<seed>[:<robots>]``).
 
+``origin`` (optional: ``{lat_deg, lon_deg, alt_m}``) puts the arena's (0, 0) corner on the
+map for ground stations (``models.geo``; ``DEFAULT_ORIGIN`` without one).
+
 Validation is strict, and every error names the source, the field and the reason:
 unknown keys, wrong types or units, out-of-range values, dangling references, a robot
 or charger inside an obstacle, overlapping robots, and chargers, tasks or drop zones

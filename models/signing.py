@@ -51,6 +51,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from models.durable import write_atomic
 from models.errors import EpuckFleetError
 
 EPOCH_2015_S = 1420070400
@@ -157,23 +158,10 @@ class SigningKey:
         ``path`` is then untouched.
         """
         path = Path(path)
-        tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
         try:
-            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-            try:
-                os.fchmod(fd, 0o600)
-                os.write(fd, (self._secret.hex() + "\n").encode("ascii"))
-                os.fsync(fd)
-            finally:
-                os.close(fd)
-            os.replace(tmp, path)
+            write_atomic(path, (self._secret.hex() + "\n").encode("ascii"), mode=0o600)
         except OSError as error:
-            try:
-                tmp.unlink(missing_ok=True)
-            except OSError:
-                pass  # the folder refuses changes: then no tmp file was made either
             raise SigningError(f"{path}: cannot write the key file ({error.strerror or error})") from None
-        _fsync_folder(path.parent)
 
 
 class TimestampStore:

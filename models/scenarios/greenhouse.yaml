@@ -4,6 +4,9 @@
 name: greenhouse
 description: Greenhouse with three rows of plants and one charging point (federated DQN paper).
 seed: 0
+# Where the arena's (0, 0) corner is on the map (GLOBAL_POSITION_INT, HOME_POSITION, map-drawn missions):
+# a greenhouse campus near Wageningen. A scenario without one gets models.geo.DEFAULT_ORIGIN.
+origin: {lat_deg: 51.98612, lon_deg: 5.66366, alt_m: 12.0}
 arena: {width_m: 1.2, height_m: 1.2, wall_height_m: 0.06}
 grid: {cell_m: 0.12}
 obstacles:

@@ -9,6 +9,7 @@ import time
 import pytest
 
 from agent.vehicle import FailsafeConfig
+from ground.fleet_link import ParamRefused
 from models.fleet import AgentMode, GCS_COMPONENT_ID, GCS_SYSTEM_ID
 from models.mavlink_io import MavCodec, UdpEndpoint, mavlink
 from models.signing import SigningKey
@@ -176,6 +177,32 @@ def test_a_disabled_failsafe_does_nothing(fleet):
     time.sleep(2.0)
     assert not agent.vehicle.failsafe_active and agent.vehicle.state.mode == AgentMode.READY
     assert not any("failsafe" in t for _, _, t in ground.status(1).statustexts)
+
+
+def test_the_failsafe_parameters_change_it_at_run_time(fleet):
+    """FS_GCS_ENABLE / FS_TIMEOUT / FS_ACTION set over the parameter protocol take effect at once, as a GCS's
+    parameter page would set them; a value out of range is refused with the reason."""
+    ground, start = fleet
+    agent = start(1, failsafe=FailsafeConfig(enabled=False))
+    ground.wait_for_robots([1], 5)
+    ground.arm(1)
+    assert ground.set_param(1, "FS_TIMEOUT", 1.0) == 1.0
+    assert ground.set_param(1, "FS_ACTION", 2) == 2.0  # hold
+    with pytest.raises(ParamRefused) as refused:
+        ground.set_param(1, "FS_TIMEOUT", 600.0)
+    assert refused.value.kept == 1.0 and "FS_TIMEOUT" in refused.value.reason and "60" in refused.value.reason
+    ground.pause_heartbeats(True)
+    time.sleep(2.0)
+    assert not agent.vehicle.failsafe_active  # still off
+    ground.pause_heartbeats(False)
+    assert _wait(lambda: agent.vehicle._gcs_heartbeat_s is not None and time.monotonic() - agent.vehicle._gcs_heartbeat_s < 0.5, 3.0)
+    assert ground.set_param(1, "FS_GCS_ENABLE", 1) == 1.0
+    assert ground.get_param(1, "FS_GCS_ENABLE") == 1.0
+    ground.pause_heartbeats(True)
+    assert _wait(lambda: agent.vehicle.failsafe_active, 3.0)
+    assert agent.vehicle.state.mode == AgentMode.FAILSAFE_HOLD
+    ground.pause_heartbeats(False)
+    assert _wait(lambda: not agent.vehicle.failsafe_active, 3.0)
 
 
 def test_100k_random_and_mutated_frames_raise_nothing(fleet, key):

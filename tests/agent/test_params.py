@@ -306,3 +306,47 @@ def test_markdown_table_lists_every_parameter():
     cruise = next(row for row in rows if "CRUISE_SPEED" in row)
     assert "0.109" in cruise and "0.02..0.128" in cruise and "m/s" in cruise
     assert "read-only" in rows[0] and "robot id" in rows[0]
+
+
+def test_a_parameter_set_over_the_link_survives_an_agent_restart_and_a_flag_wins_over_it(tmp_path):
+    """The real agent process: PARAM_SET, kill -9, start again with the same command: the value is still there;
+    started again with an explicit flag, the flag wins (and is what the file keeps from then on)."""
+    import signal
+    import subprocess
+    import sys
+
+    from ground.fleet_link import FleetLink
+    from harness import ENV, ROOT
+
+    params = tmp_path / "agent-1.params.json"
+    with FleetLink(None, host="127.0.0.1", port=0) as ground:
+        command = [sys.executable, "-m", "agent", "--id", "1", "--scenario", "warehouse", "--bridge", "none", "--insecure",
+                   "--gcs", f"udpout:127.0.0.1:{ground.port}", "--failsafe", "off", "--log", "none", "--state", "none",
+                   "--params", str(params)]
+
+        def start(*extra):
+            process = subprocess.Popen(command + list(extra), cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL,
+                                       stderr=subprocess.DEVNULL)
+            ground.wait_for_robots([1], timeout_s=60)
+            return process
+
+        agent = start()
+        try:
+            assert ground.set_param(1, "CRUISE_SPEED", 0.07) == pytest.approx(0.07, abs=1e-6)
+            assert ground.set_param(1, "BATT_RESERVE", 15) == 15.0
+            agent.send_signal(signal.SIGKILL)
+            agent.wait(timeout=20)
+            ground.robots.clear()  # forget it, so that the restarted one is discovered afresh
+            agent = start()
+            assert ground.get_param(1, "CRUISE_SPEED") == pytest.approx(0.07, abs=1e-6)
+            assert ground.get_param(1, "BATT_RESERVE") == 15.0
+            agent.send_signal(signal.SIGKILL)
+            agent.wait(timeout=20)
+            ground.robots.clear()
+            agent = start("--reserve", "0.2")
+            assert ground.get_param(1, "BATT_RESERVE") == 20.0  # the command line's explicit flag
+            assert ground.get_param(1, "CRUISE_SPEED") == pytest.approx(0.07, abs=1e-6)  # the rest from the file
+        finally:
+            agent.kill()
+            agent.wait(timeout=20)
+    assert json.loads(params.read_text())["params"]["BATT_RESERVE"] == 20.0

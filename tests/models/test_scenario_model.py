@@ -43,6 +43,19 @@ def test_same_file_gives_equal_objects():
     assert load_scenario("warehouse") == load_scenario("warehouse")
 
 
+def test_a_scenario_sits_on_the_map_at_its_origin_or_the_default(tmp_path):
+    from models.geo import DEFAULT_ORIGIN
+
+    assert load_scenario("warehouse").origin == DEFAULT_ORIGIN
+    greenhouse = load_scenario("greenhouse").origin
+    assert greenhouse != DEFAULT_ORIGIN
+    lat, lon = greenhouse.to_global(1.2, 1.2)  # the far corner: 1.2 m north and east of the origin
+    assert lat > greenhouse.lat_deg and lon > greenhouse.lon_deg
+    x, y = greenhouse.to_local(lat, lon)
+    assert x == pytest.approx(1.2, abs=1e-6) and y == pytest.approx(1.2, abs=1e-6)
+    assert greenhouse.to_local(greenhouse.lat_deg + 1e-5, greenhouse.lon_deg)[1] == pytest.approx(1.113, abs=0.005)
+
+
 def test_values_with_explicit_units_are_converted(tmp_path):
     doc = _doc()
     doc["chargers"][0]["power_w"] = "2500 mW"
@@ -70,6 +83,8 @@ def test_values_with_explicit_units_are_converted(tmp_path):
         (lambda d: d.update(colour="red"), "colour", "unknown key"),
         (lambda d: d["tariff"]["periods"].pop(), "tariff.periods", "cover 0 h to 24 h"),
         (lambda d: d["people"][0]["path"].update(kind="teleport"), "people[0].path.kind", "must be one of"),
+        (lambda d: d.update(origin={"lat_deg": 95, "lon_deg": 5}), "origin.lat_deg", "must be <= 85"),
+        (lambda d: d.update(origin={"lat_deg": 52, "lon_deg": 5, "lon_east": 5}), "origin.lon_east", "unknown key"),
     ],
 )
 def test_bad_scenarios_name_the_file_field_and_reason(tmp_path, mutate, field, reason):
