@@ -52,6 +52,8 @@ STATUSTEXT_LEN = 50
 REJECTION_REPORT_PERIOD_S = 5.0
 RETRANSMIT_WINDOW_S = 5.0
 FAILSAFE_ACTIONS = ("hold", "return", "continue")
+FTP_OPEN_FILE_RO, FTP_ACK, FTP_NAK = 4, 128, 129  # MAVLink FTP opcodes
+FTP_ERR_UNKNOWN_COMMAND, FTP_ERR_FILE_NOT_FOUND = 7, 10
 FAILSAFE_ACTION_OF_PARAM = {0: "continue", 1: "return", 2: "hold"}  # FS_ACTION, ArduRover's numbering
 # Which telemetry each TELEM_*_HZ parameter paces.
 TELEMETRY_PARAMS = {
@@ -442,6 +444,8 @@ class VehicleEndpoint:
             self.statustext(mavlink.MAV_SEVERITY_NOTICE if accepted else mavlink.MAV_SEVERITY_WARNING, text)
         elif kind.startswith("PARAM_"):
             self.param_service.handle(message)
+        elif kind == "FILE_TRANSFER_PROTOCOL":
+            self._refuse_ftp(message)
         elif kind == "MISSION_SET_CURRENT" or kind.startswith("MISSION_"):
             self.mission.handle(message, now)
 
@@ -462,6 +466,19 @@ class VehicleEndpoint:
         for reply in self._after_ack:  # what a command asked for comes after its ACK, as ArduPilot sends it
             self._send(reply)
         self._after_ack = []
+
+    def _refuse_ftp(self, message) -> None:
+        """MAVLink FTP is not served (``AUTOPILOT_VERSION`` does not claim it), but a request gets its NAK at once:
+        MAVProxy's stock ``ftp`` module tries FTP for the parameter list first and, unanswered, waits 3 s
+        before it falls back to ``PARAM_REQUEST_LIST``."""
+        payload = bytes(message.payload)
+        if len(payload) < 12 or payload[3] in (FTP_ACK, FTP_NAK):
+            return
+        seq = (int.from_bytes(payload[0:2], "little") + 1) & 0xFFFF
+        error = FTP_ERR_FILE_NOT_FOUND if payload[3] == FTP_OPEN_FILE_RO else FTP_ERR_UNKNOWN_COMMAND
+        reply = seq.to_bytes(2, "little") + bytes([payload[2], FTP_NAK, 1, payload[3], 0, 0]) + bytes(4) + bytes([error])
+        self._send(mavlink.MAVLink_file_transfer_protocol_message(0, message.get_srcSystem(), message.get_srcComponent(),
+                                                                  list(reply.ljust(251, b"\0"))))
 
     # -- modes (ArduPilot Rover's: models.fleet) ------------------------------------------
 
