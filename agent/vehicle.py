@@ -1,27 +1,37 @@
 """The agent's MAVLink vehicle endpoint on the fleet link.
 
-A well-behaved MAVLink vehicle, so a stock GCS can talk to it: ``HEARTBEAT`` at 1 Hz
-with the agent's state in ``custom_mode`` (``models.fleet.AgentMode``); telemetry streams
-(``SYS_STATUS``, ``BATTERY_STATUS``, ``LOCAL_POSITION_NED``, ``ATTITUDE``,
-``MISSION_CURRENT``) whose rates ``MAV_CMD_SET_MESSAGE_INTERVAL`` and the legacy
-``REQUEST_DATA_STREAM`` change, one-shot by ``MAV_CMD_REQUEST_MESSAGE``; ``STATUSTEXT``
-for state changes and warnings; the mission service; the command service; the link-loss
-failsafe; neighbours' positions relayed by the ground.
+A MAVLink vehicle in ArduPilot Rover's dialect (``models.fleet`` says what and why), so a
+stock GCS operates it with its normal buttons: ``HEARTBEAT`` at 1 Hz with the Rover mode in
+``custom_mode`` and, just before it, the agent's finer state as ``NAMED_VALUE_INT``
+``AGENT_MODE``; telemetry streams (``SYS_STATUS``, ``BATTERY_STATUS``, ``LOCAL_POSITION_NED``,
+``GLOBAL_POSITION_INT``, ``GPS_RAW_INT``, ``ATTITUDE``, ``EXTENDED_SYS_STATE``,
+``MISSION_CURRENT``) paced by the ``TELEM_*_HZ`` parameters, ``MAV_CMD_SET_MESSAGE_INTERVAL``
+(any message this endpoint can produce) and the legacy ``REQUEST_DATA_STREAM``; one-shot by
+``MAV_CMD_REQUEST_MESSAGE``; ``STATUSTEXT`` for state changes and warnings; the mission
+service (``agent.mission_service``), the parameter service (``agent.params``), the command
+service, ``TIMESYNC``, ``PING``, ``SETUP_SIGNING`` (``agent.signing_setup``); the link-loss
+failsafe; neighbours' positions relayed by the ground. Positions on the map come from the
+scenario's geographic origin (``models.geo``).
 
 Timing, as PX4's lockstep: telemetry streams run on the robot's clock (simulation time
 from the bridge, ``time_boot_ms`` = sim ms), so a twin running 20x real time streams 20x
 faster in wall time and neighbours stay fresh in simulated seconds; heartbeats (1 Hz) and
 the link-loss failsafe run on the wall clock, because links fail in wall time (PX4 PR #12010).
 
-Commands (``COMMAND_LONG`` -> ``COMMAND_ACK``): arm/disarm (disarm refused while moving
-unless param2 = 21196, the spec's force value), ``MISSION_START`` (armed and a mission
-needed), ``NAV_RETURN_TO_LAUNCH`` (armed), ``DO_SET_MODE`` (param2 = a commandable custom
-mode), ``DO_SET_MISSION_CURRENT``, ``SET_MESSAGE_INTERVAL``, ``REQUEST_MESSAGE``; anything
-else ``MAV_RESULT_UNSUPPORTED``. A retransmission (same command, ``confirmation`` > 0)
-is answered with the first result and not executed twice.
+Commands (``COMMAND_LONG`` or ``COMMAND_INT`` -> ``COMMAND_ACK``; what a command asks for
+follows its ACK): arm/disarm (disarm refused while moving unless param2 = 21196, the spec's
+force value), ``DO_SET_MODE`` and the ``SET_MODE`` message (Rover MANUAL, HOLD, AUTO, RTL,
+SMART_RTL), ``DO_PAUSE_CONTINUE``, ``NAV_LOITER_UNLIM`` (hold), ``MISSION_START`` (armed and a
+mission needed), ``NAV_RETURN_TO_LAUNCH`` (armed), ``DO_SET_MISSION_CURRENT``,
+``DO_CHANGE_SPEED``, ``DO_SET_HOME`` / ``SET_HOME_POSITION``, ``GET_HOME_POSITION``,
+``REQUEST_PROTOCOL_VERSION``, ``REQUEST_AUTOPILOT_CAPABILITIES``, ``SET_MESSAGE_INTERVAL``,
+``REQUEST_MESSAGE``; anything else ``MAV_RESULT_UNSUPPORTED``. A retransmission (same command,
+``confirmation`` > 0) is answered with the first result and not executed twice. Mission items
+are numbered on the wire as ArduPilot numbers them (item 0 is home): ``MISSION_START``'s and
+``DO_SET_MISSION_CURRENT``'s param1 are wire numbers.
 
-Failsafe: once a ground heartbeat has been seen, ``timeout_s`` without one runs the
-configured action (``hold``, ``return`` or ``continue``); it clears when heartbeats come
+Failsafe: once a ground heartbeat has been seen, ``FS_TIMEOUT`` without one runs the
+``FS_ACTION`` (hold, return or continue) if ``FS_GCS_ENABLE``; it clears when heartbeats come
 back. Both are reported by ``STATUSTEXT``.
 """
 
@@ -643,7 +653,11 @@ class VehicleEndpoint:
         if c == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             msg_id, interval_us = int(m.param1), m.param2
             if msg_id not in self._default_interval_s:
-                return mavlink.MAV_RESULT_DENIED
+                if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT or self._telemetry(msg_id) is None:
+                    return mavlink.MAV_RESULT_DENIED
+                self._default_interval_s[msg_id] = math.inf  # one we send when asked (HOME_POSITION, ...): off by default
+                self._interval_s[msg_id] = math.inf
+                self._due_s[msg_id] = 0.0
             if interval_us == 0:
                 self._interval_s[msg_id] = self._default_interval_s[msg_id]
             elif interval_us < 0:

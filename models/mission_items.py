@@ -8,7 +8,10 @@ with x = latitude and y = longitude in 1e-7 degrees, converted through the scena
 geographic origin (``models.geo``) and then checked against the arena exactly like a
 local item. An item keeps the frame it came in, so a download gives a GCS back what it
 sent (a map-drawn plan stays on the map). Commands without a position (gripper, return,
-dock) ignore x and y and accept any of those frames and ``MAV_FRAME_MISSION``.
+dock) ignore x and y and accept any of those frames and ``MAV_FRAME_MISSION``. The legacy
+float ``MISSION_ITEM`` is accepted and answered too, but float32 degrees resolve a point only
+to about 1 m here (at longitude 149 the float step is 1.5e-5 deg); map-drawn missions need
+``MISSION_ITEM_INT`` (1.1 cm), which every current GCS sends.
 
 Supported commands:
 

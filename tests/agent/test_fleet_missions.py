@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
 import pytest
 
 from ground.fleet_link import CommandFailed, MissionRejected
@@ -247,3 +248,49 @@ def test_the_ground_marks_a_silent_robot_lost_and_finds_it_again(fleet):
     assert not ground.status(1).lost
     assert ground.stats.lost_events == 1 and ground.stats.found_events == 1
     assert any("lost" in text for _, text in ground.events) and any("found" in text for _, text in ground.events)
+
+
+def test_a_message_sent_only_when_asked_can_be_streamed_at_a_requested_interval(fleet):
+    """SET_MESSAGE_INTERVAL works for any message the vehicle can produce (a GCS library asks for HOME_POSITION
+    that way), not only the default streams; one it cannot produce is refused."""
+    ground, start = fleet
+    agent = start(1)
+    ground.wait_for_robots([1], 5)
+    sent = []
+    agent.vehicle.log_hook = lambda direction, message: sent.append((time.monotonic(), message.get_type()))
+    ground.set_message_interval(1, mavlink.MAVLINK_MSG_ID_HOME_POSITION, 10.0)
+    time.sleep(1.0)
+    homes = [t for t, kind in sent if kind == "HOME_POSITION"]
+    assert len(homes) >= 6, f"{len(homes)} HOME_POSITION in 1 s at 10 Hz"
+    ground.set_message_interval(1, mavlink.MAVLINK_MSG_ID_HOME_POSITION, 0)  # off again
+    time.sleep(0.3)
+    count = sum(1 for _, kind in sent if kind == "HOME_POSITION")
+    time.sleep(0.7)
+    assert sum(1 for _, kind in sent if kind == "HOME_POSITION") == count
+    with pytest.raises(CommandFailed):
+        ground.set_message_interval(1, mavlink.MAVLINK_MSG_ID_HIL_SENSOR, 1.0)
+
+
+def test_the_legacy_float_download_gives_a_global_item_in_degrees(fleet):
+    """MISSION_REQUEST (not _INT) is answered with a float MISSION_ITEM: degrees for a global item, metres NED
+    for a local one; item 0 is home."""
+    ground, start = fleet
+    agent = start(1)
+    ground.wait_for_robots([1], 5)
+    origin = agent.vehicle.scenario.origin
+    ground.origin = origin
+    ground.upload_mission(1, [MissionItem(mavlink.MAV_CMD_NAV_WAYPOINT, 0.8, 0.3, frame=mavlink.MAV_FRAME_GLOBAL),
+                              MissionItem.waypoint(0.45, 0.3)])
+    answers = {}
+    for seq in (0, 1, 2):
+        ground._drain_inbox(1)
+        ground._send_to(1, mavlink.MAVLink_mission_request_message(1, 1, seq, 0))
+        answers[seq] = ground._receive(1, {"MISSION_ITEM"}, 2.0)
+        assert answers[seq] is not None and answers[seq].seq == seq
+    def as_float32(e7: tuple[int, int]) -> tuple[float, float]:  # what a float MISSION_ITEM can carry (~1 m here)
+        return tuple(float(np.float32(v / 1e7)) for v in e7)
+
+    assert answers[1].frame == mavlink.MAV_FRAME_GLOBAL
+    assert (answers[1].x, answers[1].y) == as_float32(origin.to_global_e7(0.8, 0.3))
+    assert answers[2].frame == mavlink.MAV_FRAME_LOCAL_NED and (answers[2].x, answers[2].y) == pytest.approx((0.3, 0.45))
+    assert (answers[0].x, answers[0].y) == as_float32(origin.to_global_e7(*agent.vehicle.home_xy))
