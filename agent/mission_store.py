@@ -32,13 +32,13 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from models.durable import move_aside, write_atomic
-from models.errors import EpuckFleetError
+from agent.errors import AgentError
 from models.mission_items import MissionItem
 
 STATE_VERSION = 1
 
 
-class MissionStoreError(EpuckFleetError):
+class MissionStoreError(AgentError):
     """A state file that exists but belongs to another robot or scenario."""
 
 

@@ -54,6 +54,7 @@ from models.grid import OccupancyGrid
 from models.kinematics import steer_to
 
 from agent.astar import astar
+from agent.errors import PolicyRolloutError
 
 WAYPOINT_TOLERANCE_M = 0.025
 STALL_S = 4.0
@@ -105,7 +106,7 @@ class Navigator:
 
     def _rollout(self, start: tuple[int, int], goal_xy: tuple[float, float], blocked: np.ndarray) -> list[tuple[int, int]]:
         if self.learned is None:
-            raise EpuckFleetError("no learned planner loaded")
+            raise PolicyRolloutError("no learned planner loaded")
         session = self.learned.session(self.grid, goal_xy)
         goal = self.grid.cell_of(*goal_xy)
         cost = session.observer.cost_m
@@ -124,7 +125,7 @@ class Navigator:
                     allowed[k] &= (cell[0] + int(dr), cell[1] + int(dc)) not in visits
                 if not allowed.any():  # a dead end: step back along the path and take the next best move there
                     if len(cells) == 1:
-                        raise EpuckFleetError(f"learned policy is boxed in at {cell}")
+                        raise PolicyRolloutError(f"learned policy is boxed in at {cell}")
                     cells.pop()
                     cell = cells[-1]
                     self.stats.shielded += 1
@@ -136,16 +137,16 @@ class Navigator:
             r, c = nxt
             if not (0 <= r < occ.shape[0] and 0 <= c < occ.shape[1]) or occ[r, c] or (
                     r != cell[0] and c != cell[1] and (occ[r, cell[1]] or occ[cell[0], c])):
-                raise EpuckFleetError(f"learned policy moved into a blocked cell {nxt}")
+                raise PolicyRolloutError(f"learned policy moved into a blocked cell {nxt}")
             if nxt != cell:
                 visits[nxt] = visits.get(nxt, 0) + 1
                 if visits[nxt] >= LOOP_VISITS:
-                    raise EpuckFleetError(f"learned policy loops at {nxt}")
+                    raise PolicyRolloutError(f"learned policy loops at {nxt}")
                 cells.append(nxt)
             cell = nxt
         if cell == goal:
             return cells
-        raise EpuckFleetError("learned policy ran out of steps")
+        raise PolicyRolloutError("learned policy ran out of steps")
 
     def _escape(self, cell: tuple[int, int]) -> tuple[int, int]:
         """The nearest statically free cell (``cell`` itself when free; within ``ESCAPE_CELLS``)."""

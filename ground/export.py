@@ -22,10 +22,10 @@ from typing import Any
 import numpy as np
 
 from models.cards import ModelCard, ModelError, TensorInfo, card_path_for, sha256_file, spec_summary
-from models.errors import EpuckFleetError
+from ground.errors import GroundError
 
 
-class ExportError(EpuckFleetError):
+class ExportError(GroundError):
     """An export failed its checks (checker, parity, batch sizes)."""
 
 

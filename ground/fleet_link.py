@@ -29,7 +29,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 
-from models.errors import EpuckFleetError
+from ground.errors import GroundError
 from models.fleet import (AGENT_COMPONENT_ID, AGENT_MODE_VALUE_NAME, DEFAULT_GCS_PORT, GCS_COMPONENT_ID, GCS_SYSTEM_ID,
                           ROVER_MODE_OF, WIRE_SEQ_OFFSET, AgentMode, RoverMode)
 from models.frames import ned_to_world
@@ -71,7 +71,7 @@ def _text(value) -> str:
     return raw.split(b"\0", 1)[0].decode("utf-8", "replace")
 
 
-class FleetLinkError(EpuckFleetError):
+class FleetLinkError(GroundError):
     """Root of the fleet link's errors."""
 
 

@@ -16,7 +16,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from models.errors import EpuckFleetError
+from ground.errors import GroundError
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -31,7 +31,7 @@ def _die_with_parent() -> None:
         pass  # not Linux: stop() still ends the children in the normal case
 
 
-class ProcessError(EpuckFleetError):
+class ProcessError(GroundError):
     """A child process failed; the message names its log file."""
 
 

@@ -26,10 +26,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from models.errors import EpuckFleetError
+from ground.errors import GroundError
 
 
-class ReplayError(EpuckFleetError):
+class ReplayBufferError(GroundError):
     """A replay memory was asked for something it cannot give."""
 
 
@@ -42,7 +42,7 @@ class SumTree:
 
     def __init__(self, capacity: int) -> None:
         if capacity < 1:
-            raise ReplayError(f"sum tree capacity must be >= 1, got {capacity}")
+            raise ReplayBufferError(f"sum tree capacity must be >= 1, got {capacity}")
         self.capacity = capacity
         self.leaves = 1 << int(np.ceil(np.log2(max(capacity, 2))))
         self.depth = int(np.log2(self.leaves))
@@ -62,9 +62,9 @@ class SumTree:
         if index.size == 0:
             return
         if (index < 0).any() or (index >= self.capacity).any():
-            raise ReplayError(f"sum tree index out of range [0, {self.capacity})")
+            raise ReplayBufferError(f"sum tree index out of range [0, {self.capacity})")
         if not np.isfinite(value).all() or (value < 0).any():
-            raise ReplayError("sum tree values must be finite and >= 0")
+            raise ReplayBufferError("sum tree values must be finite and >= 0")
         node = self.leaves + index
         self.tree[node] = value  # for repeated indices the last write wins, as in a loop
         node = np.unique(node // 2)
@@ -93,7 +93,7 @@ class ReplayBuffer:
 
     def __init__(self, capacity: int, obs_dim: int, rng: np.random.Generator) -> None:
         if capacity < 1:
-            raise ReplayError(f"buffer size must be >= 1, got {capacity}")
+            raise ReplayBufferError(f"buffer size must be >= 1, got {capacity}")
         self.capacity = capacity
         self.obs = np.zeros((capacity, obs_dim), dtype=np.float32)
         self.next_obs = np.zeros((capacity, obs_dim), dtype=np.float32)
@@ -127,7 +127,7 @@ class ReplayBuffer:
 
     def sample(self, batch_size: int, beta: float = 1.0) -> dict[str, np.ndarray]:
         if self.size == 0:
-            raise ReplayError("cannot sample from an empty replay buffer")
+            raise ReplayBufferError("cannot sample from an empty replay buffer")
         idx = self.rng.integers(0, self.size, batch_size)
         batch = self._batch(idx)
         batch["weights"] = np.ones(batch_size, dtype=np.float32)
@@ -149,12 +149,12 @@ class PrioritizedReplayBuffer(ReplayBuffer):
                  eps: float = 1e-3, normalize: str = "batch") -> None:
         super().__init__(capacity, obs_dim, rng)
         if normalize not in ("batch", "memory"):
-            raise ReplayError(f"PER weight normalisation must be 'batch' or 'memory', got {normalize!r}")
+            raise ReplayBufferError(f"PER weight normalisation must be 'batch' or 'memory', got {normalize!r}")
         self.normalize = normalize
         if not 0.0 <= alpha <= 1.0:
-            raise ReplayError(f"PER alpha must be in [0, 1], got {alpha}")
+            raise ReplayBufferError(f"PER alpha must be in [0, 1], got {alpha}")
         if eps <= 0:
-            raise ReplayError(f"PER eps must be > 0, got {eps}")
+            raise ReplayBufferError(f"PER eps must be > 0, got {eps}")
         self.alpha = alpha
         self.eps = eps
         self.tree = SumTree(capacity)
@@ -180,7 +180,7 @@ class PrioritizedReplayBuffer(ReplayBuffer):
 
     def sample(self, batch_size: int, beta: float = 0.4) -> dict[str, np.ndarray]:
         if self.size == 0:
-            raise ReplayError("cannot sample from an empty replay buffer")
+            raise ReplayBufferError("cannot sample from an empty replay buffer")
         total = self.tree.total
         segment = total / batch_size
         mass = (np.arange(batch_size) + self.rng.random(batch_size)) * segment

@@ -20,13 +20,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
 
-from models.errors import EpuckFleetError
+from ground.errors import GroundError
 
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
-class ReplayError(EpuckFleetError):
+class ReplayError(GroundError):
     """A recording cannot be read or used; names the file and says why."""
 
     def __init__(self, path: str | Path, reason: str) -> None:

@@ -35,6 +35,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from ground.errors import GroundError
+
 # MAVProxy always loads `link`; these are the modules the tests use (`rtl` is the mode module's
 # "a mode name typed as a command"). Stock MAVProxy's default list adds ftp, fence, rally and more:
 # with `ftp` it tries MAVLink FTP for the parameter list first (three opens a second apart, then
@@ -57,7 +59,7 @@ def _glued_prompt() -> re.Pattern:
 STATUS_FIELD = re.compile(r"(\w+) : ([^,}]*)")
 
 
-class MAVProxyError(AssertionError):
+class MAVProxyError(GroundError, AssertionError):  # an AssertionError too: pytest reports it as a failed check
     """MAVProxy did not print what was expected in time (or exited); the message ends with its output."""
 
 

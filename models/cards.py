@@ -17,12 +17,12 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from models.errors import EpuckFleetError
+from models.errors import ModelsError
 
 CARD_FORMAT = "epuck-fleet-model-card/1"
 
 
-class ModelError(EpuckFleetError):
+class ModelError(ModelsError):
     """A model file or its card is missing, damaged or does not fit what the caller expects.
 
     ``path`` is the offending file, ``reason`` what is wrong with it.

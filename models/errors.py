@@ -1,7 +1,10 @@
-"""The exception root of ``models`` and its subclasses.
+"""The project's exception root, ``models``' own root and its subclasses.
 
-Libraries raise these; only entry points print them and exit non-zero. Every subclass
-carries the offending value and where it came from, so a user can act on the message.
+Each package has its root under ``EpuckFleetError``: ``ModelsError`` here, ``TwinError``
+(``twin.errors``), ``AgentError`` (``agent.errors``), ``GroundError`` (``ground.errors``).
+Libraries raise these; only entry points print them and exit non-zero (catching
+``EpuckFleetError``). Every subclass carries the offending value and where it came from,
+so a user can act on the message.
 """
 
 from __future__ import annotations
@@ -11,7 +14,15 @@ class EpuckFleetError(Exception):
     """Root of every error this project raises on purpose."""
 
 
-class ScenarioError(EpuckFleetError):
+class ModelsError(EpuckFleetError):
+    """Root of the errors ``models`` raises."""
+
+
+class ArchitectureError(ModelsError):
+    """A network architecture (from a model card or a config) names a class or shape that does not exist."""
+
+
+class ScenarioError(ModelsError):
     """A scenario file (or generated scenario) is invalid.
 
     ``source`` is the file path or generator spec, ``field`` a dotted path into the
@@ -26,7 +37,7 @@ class ScenarioError(EpuckFleetError):
         super().__init__(f"{where}: {reason}")
 
 
-class NoPathError(EpuckFleetError):
+class NoPathError(ModelsError):
     """No collision-free path joins two points on the grid."""
 
     def __init__(self, start: tuple[float, float], goal: tuple[float, float]) -> None:
@@ -35,9 +46,9 @@ class NoPathError(EpuckFleetError):
         super().__init__(f"no collision-free path from {start} to {goal}")
 
 
-class BridgeError(EpuckFleetError):
+class BridgeError(ModelsError):
     """The twin <-> agent bridge was misused or got a malformed message."""
 
 
-class ConfigError(EpuckFleetError):
+class ConfigError(ModelsError):
     """A run-time setting is invalid (rates, ports, durations...)."""

@@ -14,14 +14,14 @@ from pathlib import Path
 
 import numpy as np
 
-from models.errors import EpuckFleetError
+from models.errors import ModelsError
 from models.observation import EGOCENTRIC_V1, EgocentricObserver, ObservationSpec, move_deltas
 from models.onnx_policy import OnnxQPolicy, shipped_model
 
 DEFAULT_MODEL = "pdqn_general"
 
 
-class PlanningError(EpuckFleetError):
+class PlanningError(ModelsError):
     """The learned policy did not reach the goal (it would collide, or ran out of steps)."""
 
 

@@ -42,6 +42,6 @@ def build_network(architecture: dict) -> nn.Module:
     kind = architecture.get("class")
     if kind == "QNetwork":
         return QNetwork(int(architecture["obs_dim"]), int(architecture["n_actions"]), tuple(architecture["hidden"]))
-    from models.errors import EpuckFleetError
+    from models.errors import ArchitectureError
 
-    raise EpuckFleetError(f"unknown network class {kind!r} in architecture {architecture}")
+    raise ArchitectureError(f"unknown network class {kind!r} in architecture {architecture}")

@@ -86,9 +86,9 @@ class DeterministicActor(nn.Module):
 
 
 def build_marl_network(architecture: dict) -> nn.Module:
-    from models.errors import EpuckFleetError
+    from models.errors import ArchitectureError
 
     if architecture.get("class") != "EnsembleMLP":
-        raise EpuckFleetError(f"unknown network class {architecture.get('class')!r} in architecture {architecture}")
+        raise ArchitectureError(f"unknown network class {architecture.get('class')!r} in architecture {architecture}")
     return EnsembleMLP(int(architecture["members"]), int(architecture["in_dim"]), int(architecture["out_dim"]),
                        tuple(architecture["hidden"]), bool(architecture["tanh_output"]))

@@ -139,9 +139,9 @@ def build_detector(architecture: dict) -> nn.Module:
     if kind == "TinyCNN":
         arch["channels"] = tuple(arch["channels"])
         return TinyCNN(**arch)
-    from models.errors import EpuckFleetError
+    from models.errors import ArchitectureError
 
-    raise EpuckFleetError(f"unknown detector class {kind!r} in architecture {architecture}")
+    raise ArchitectureError(f"unknown detector class {kind!r} in architecture {architecture}")
 
 
 def parameter_count(net: nn.Module) -> int:

@@ -43,10 +43,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from models.errors import EpuckFleetError
+from models.errors import ModelsError
 
 
-class ObservationError(EpuckFleetError):
+class ObservationError(ModelsError):
     """An observation was asked for with inputs that do not fit its spec."""
 
 

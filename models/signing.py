@@ -52,7 +52,7 @@ from pathlib import Path
 from pymavlink.dialects.v20 import common as mavlink
 
 from models.durable import write_atomic
-from models.errors import EpuckFleetError
+from models.errors import ModelsError
 
 EPOCH_2015_S = 1420070400
 UNITS_PER_S = 100_000  # 10 us
@@ -65,7 +65,7 @@ MIN_PASSPHRASE_CHARS = 8
 _SOURCES_WITHOUT_FILE = ("", "generated", "passphrase")  # key sources that name no key file to keep state beside
 
 
-class SigningError(EpuckFleetError):
+class SigningError(ModelsError):
     """A key file is missing, unreadable or malformed (the message never contains the key)."""
 
 

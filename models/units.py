@@ -11,6 +11,8 @@ from __future__ import annotations
 import math
 import re
 
+from models.errors import ModelsError
+
 # dimension -> {unit symbol: factor to the SI-ish base unit used in field names}
 _UNITS: dict[str, dict[str, float]] = {
     "length": {"m": 1.0, "cm": 0.01, "mm": 0.001, "km": 1000.0},
@@ -39,7 +41,7 @@ SUFFIX_DIMENSION: dict[str, tuple[str, str]] = {
 _QUANTITY = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([^\s\d].*?)?\s*$")
 
 
-class UnitError(ValueError):
+class UnitError(ModelsError, ValueError):
     """A value could not be read as a quantity of the expected dimension."""
 
 

@@ -56,7 +56,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from models.constants import EPUCK
-from models.errors import EpuckFleetError
+from twin.errors import TwinError
 from models.observation import (
     EGOCENTRIC_V1,
     ObservationSpec,
@@ -70,7 +70,7 @@ from models.observation import (
 from models.scenario import Scenario, load_scenario
 
 
-class GridEnvError(EpuckFleetError):
+class GridEnvError(TwinError):
     """A grid environment was configured with values it cannot use."""
 
 

@@ -1,11 +1,11 @@
-"""Errors of the scheduler. All derive from ``SchedulingError``, itself an ``EpuckFleetError``."""
+"""Errors of the scheduler. All derive from ``SchedulingError``, under the ground's root ``GroundError``."""
 
 from __future__ import annotations
 
-from models.errors import EpuckFleetError
+from ground.errors import GroundError
 
 
-class SchedulingError(EpuckFleetError):
+class SchedulingError(GroundError):
     """A scheduling instance, decision vector or algorithm setting is invalid."""
 
 

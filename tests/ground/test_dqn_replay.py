@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from ground.replay import PrioritizedReplayBuffer, ReplayBuffer, ReplayError, SumTree
+from ground.replay import PrioritizedReplayBuffer, ReplayBuffer, ReplayBufferError, SumTree
 from ground.train_dqn import Learner, td_target
 
 
@@ -17,7 +17,7 @@ def test_sum_tree_updates_keep_every_node_the_sum_of_its_children():
     internal = np.arange(1, tree.leaves)
     np.testing.assert_allclose(tree.tree[internal], tree.tree[2 * internal] + tree.tree[2 * internal + 1])
     assert tree.total == pytest.approx(45.0 - 3 - 7 + 100 + 2)
-    with pytest.raises(ReplayError):
+    with pytest.raises(ReplayBufferError):
         tree.update(np.array([10]), np.array([1.0]))
 
 
