@@ -49,12 +49,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from agent.errors import PolicyRolloutError
 from models.errors import EpuckFleetError, NoPathError
 from models.grid import OccupancyGrid
+from models.grid_moves import astar
 from models.kinematics import steer_to
-
-from agent.astar import astar
-from agent.errors import PolicyRolloutError
+from models.learned_planner import (
+    RolloutBlockedError,
+    RolloutBoxedInError,
+    RolloutLoopError,
+    RolloutStepsError,
+    rollout,
+)
 
 WAYPOINT_TOLERANCE_M = 0.025
 STALL_S = 4.0
@@ -105,48 +111,24 @@ class Navigator:
     # -- planning ----------------------------------------------------------------------
 
     def _rollout(self, start: tuple[int, int], goal_xy: tuple[float, float], blocked: np.ndarray) -> list[tuple[int, int]]:
+        """The learned planner's rollout (``models.learned_planner.rollout``) round ``blocked``, shielded
+        when ``self.shield``, with the loop check; its failures become ``PolicyRolloutError``."""
         if self.learned is None:
             raise PolicyRolloutError("no learned planner loaded")
         session = self.learned.session(self.grid, goal_xy)
-        goal = self.grid.cell_of(*goal_xy)
         cost = session.observer.cost_m
         if not np.isfinite(cost[start]):
             raise NoPathError(self.grid.center_of(start), goal_xy)
         limit = int(4 * cost[start] / self.grid.cell_m) + 40  # detours round detections, and steps back
-        occ = self.grid.occupied | blocked
-        cells, visits, cell = [start], {start: 1}, start
-        for _ in range(limit):
-            if cell == goal:
-                return cells
-            allowed = None
-            if self.shield:
-                allowed = session.free_moves(cell, occ, allow_stay=False)
-                for k, (dr, dc) in enumerate(session.deltas):
-                    allowed[k] &= (cell[0] + int(dr), cell[1] + int(dc)) not in visits
-                if not allowed.any():  # a dead end: step back along the path and take the next best move there
-                    if len(cells) == 1:
-                        raise PolicyRolloutError(f"learned policy is boxed in at {cell}")
-                    cells.pop()
-                    cell = cells[-1]
-                    self.stats.shielded += 1
-                    self.stats.moves += 1
-                    continue
-            _, nxt = session.decide(cell, blocked, allowed=allowed)
-            self.stats.moves += 1
-            self.stats.shielded += session.overridden
-            r, c = nxt
-            if not (0 <= r < occ.shape[0] and 0 <= c < occ.shape[1]) or occ[r, c] or (
-                    r != cell[0] and c != cell[1] and (occ[r, cell[1]] or occ[cell[0], c])):
-                raise PolicyRolloutError(f"learned policy moved into a blocked cell {nxt}")
-            if nxt != cell:
-                visits[nxt] = visits.get(nxt, 0) + 1
-                if visits[nxt] >= LOOP_VISITS:
-                    raise PolicyRolloutError(f"learned policy loops at {nxt}")
-                cells.append(nxt)
-            cell = nxt
-        if cell == goal:
-            return cells
-        raise PolicyRolloutError("learned policy ran out of steps")
+        try:
+            return rollout(session, start, limit, occupied=self.grid.occupied | blocked, moving_now=blocked,
+                           shield=self.shield, loop_visits=LOOP_VISITS, tally=self.stats)
+        except RolloutBlockedError as error:
+            raise PolicyRolloutError(f"learned policy moved into a blocked cell {error.next_cell}") from None
+        except RolloutStepsError:
+            raise PolicyRolloutError("learned policy ran out of steps") from None
+        except (RolloutLoopError, RolloutBoxedInError) as error:
+            raise PolicyRolloutError(str(error)) from None
 
     def _escape(self, cell: tuple[int, int]) -> tuple[int, int]:
         """The nearest statically free cell (``cell`` itself when free; within ``ESCAPE_CELLS``)."""

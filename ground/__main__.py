@@ -4,9 +4,11 @@ Subcommands are registered in ``SUBCOMMANDS`` and benchmark suites in ``BENCH_SU
 as ``"module:function"`` strings, imported only when used, so ``--help`` stays fast and
 torch or pybullet load only for the commands that need them.
 
-A bench suite function has the signature ``run(quick: bool) -> dict[str, float]``: it
-prints its own table as it goes and returns its named figures, which this module writes
-as JSON to ``--json PATH``.
+A bench suite function has the signature ``run(quick: bool) -> dict | BenchResult``: it
+prints its own table as it goes and returns its named figures (a ``BenchResult`` adds their
+sample sizes and notes), which this module writes to ``--json PATH`` as
+``{"meta": ..., "figures": ...}`` (``ground.bench_result``). ``bench report`` is not a
+suite: it regenerates the README's figure table from those files (``ground.bench_report``).
 """
 
 from __future__ import annotations
@@ -30,6 +32,10 @@ BENCH_SUITES: dict[str, tuple[str, str]] = {
     "chaos": ("ground.bench_chaos:run", "faults in real fleet runs (agent, ground, twin killed; lossy link; replay; soak), judged by the twin"),
     "schedule": ("ground.scheduling.bench:run", "MOPFOA vs NSGA-II, MOEA/D, OOA, HBO, heuristics: hypervolume, IGD+, time"),
 }
+
+# `bench report`: ("module:function", one-line help); the function takes argv and returns an exit code.
+BENCH_REPORT = ("ground.bench_report:main",
+                "regenerate the README's figure table from the newest runs/bench-*.json of each suite (--check)")
 
 # name -> ("module:function", one-line help); the function takes argv (list[str]) and returns an exit code.
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -59,28 +65,38 @@ def _load(target: str):
 
 
 def _bench(argv: list[str]) -> int:
+    if argv[:1] == ["report"]:
+        return int(_load(BENCH_REPORT[0])(argv[1:]) or 0)
     lines = "\n".join(f"  {name:<10} {text}" for name, (_, text) in BENCH_SUITES.items())
     parser = argparse.ArgumentParser(
         prog="python -m ground bench",
-        description="Run a benchmark suite, print its figures as a table and write them as JSON.",
-        epilog=f"suites:\n{lines}",
+        description="Run a benchmark suite, print its figures as a table and write them as JSON "
+                    "(with what was run, where and on how many samples), or regenerate the README's table.",
+        epilog=f"suites:\n{lines}\n\nnot a suite:\n  {'report':<10} {BENCH_REPORT[1]}\n"
+               "             (`python -m ground bench report --help`)",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("suite", choices=sorted(BENCH_SUITES), help="which suite to run")
+    parser.add_argument("suite", choices=[*sorted(BENCH_SUITES), "report"], help="which suite to run (or `report`)")
     parser.add_argument("--quick", action="store_true", help="a short run that finishes within a minute")
-    parser.add_argument("--json", type=Path, metavar="PATH", help="write the figures to this JSON file")
+    parser.add_argument("--json", type=Path, metavar="PATH",
+                        help='write {"meta": ..., "figures": ...} to this JSON file')
     args = parser.parse_args(argv)
-    figures = _load(BENCH_SUITES[args.suite][0])(quick=args.quick)
+    if args.suite == "report":
+        parser.error("`report` takes its own options, after it: python -m ground bench report --help")
+    from ground.bench_result import measure
+
+    document = measure(args.suite, _load(BENCH_SUITES[args.suite][0]), quick=args.quick, arguments=list(argv))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(figures, indent=2, sort_keys=True) + "\n")
+        args.json.write_text(json.dumps(document, indent=2, sort_keys=True) + "\n")
         print(f"figures written to {args.json}")
     return 0
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    commands = {"bench": ("", "run a benchmark suite (see `bench --help`)"), **SUBCOMMANDS}
+    commands = {"bench": ("", "run a benchmark suite, or `bench report` for the README's table (see `bench --help`)"),
+                **SUBCOMMANDS}
     width = max(len(n) for n in commands)
     listing = "\n".join(f"  {name:<{width}}  {text}" for name, (_, text) in commands.items())
     parser = argparse.ArgumentParser(

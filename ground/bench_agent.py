@@ -19,6 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from ground.bench_result import BenchResult
 from ground.fleet_link import FleetLink, FleetLinkError
 from ground.procs import FleetProcesses, ProcessError
 from models.mission_items import MissionItem
@@ -124,9 +125,13 @@ def _rates(results: list[dict]) -> dict[str, float]:
     }
 
 
-def run(quick: bool) -> dict[str, float]:
+def run(quick: bool) -> BenchResult:
     """The shielded PDQN (the agent's default) on every seed, and the unshielded one on the
-    first ``BASELINE_SEEDS`` (one with ``--quick``) as the baseline of the same run."""
+    first ``BASELINE_SEEDS`` (one with ``--quick``) as the baseline of the same run.
+
+    Samples are missions: all of them for ``mission_success`` and ``collisions_total``, those
+    whose agent wrote its stats for the rates and timings (``_rates`` and the medians use only
+    those), the baseline's for the ``_unshielded`` and ``_same_seeds`` figures."""
     seeds = range(1, 4) if quick else range(1, 101)
     baseline_seeds = range(1, 2) if quick else range(1, BASELINE_SEEDS + 1)
     with tempfile.TemporaryDirectory() as tmp:
@@ -158,4 +163,13 @@ def run(quick: bool) -> dict[str, float]:
     for stage in ("perception", "planning", "control", "logging"):
         figures[f"{stage}_mean_ms"] = round(statistics.mean(s[f"{stage}_mean_ms"] for s in stats), 4) if stats else math.nan
     print(" ".join(f"{k}={v}" for k, v in figures.items()))
-    return figures
+    same = [r for r in results if r["seed"] in baseline_seeds]
+    with_stats = len(stats)
+    samples = {"mission_success": len(results), "collisions_total": len(results),
+               "fallback_rate": with_stats, "shield_rate": with_stats, "tick_p50_ms": with_stats,
+               "tick_p99_ms": with_stats, "tick_p99_worst_ms": with_stats,
+               **{f"{stage}_mean_ms": with_stats for stage in ("perception", "planning", "control", "logging")},
+               "mission_success_same_seeds": len(same), "fallback_rate_same_seeds": sum(bool(r["stats"]) for r in same),
+               "mission_success_unshielded": len(baseline),
+               "fallback_rate_unshielded": sum(bool(r["stats"]) for r in baseline)}
+    return BenchResult(figures, samples)

@@ -30,6 +30,9 @@ one run). Goals: the first five 0, ``lossy20_energy_over_clean`` <= 1.2,
 lossy link and the replay, no soak (about a minute).
 
 Every run's folder is kept under ``runs/bench-chaos/`` for replay (``ground replay``).
+Samples are runs (faulted runs, clean runs, seeds, replayed packets, recoveries, soak runs,
+as each figure counts them); what the suite ran with (seeds, faults, robots, tasks) is in
+the JSON's ``meta.settings``.
 """
 
 from __future__ import annotations
@@ -52,6 +55,7 @@ from models.mavlink_io import mavlink
 from models.scenario import load_scenario
 from models.signing import SigningKey
 
+from ground.bench_result import BenchResult
 from ground.fleet_link import FleetLink, FleetLinkError
 from ground.fleet_supervisor import FleetSupervisor, new_plan_file
 from ground.procs import ROOT, FleetProcesses, ProcessError
@@ -358,7 +362,7 @@ def _replay_attack(out: Path) -> tuple[int, int, int]:
     return acted, len(captured), answered
 
 
-def _soak(runs: int) -> dict:
+def _soak(runs: int) -> BenchResult:
     from ground.demo import DemoConfig, run_demo
 
     done, depletions, handovers = 0, 0, 0
@@ -373,13 +377,14 @@ def _soak(runs: int) -> dict:
             handovers = max(handovers, json.loads(stats.read_text()).get("pad_releases", 0))
         print(f"bench chaos: soak {i + 1}/{runs}: exit {result.exit_code}, tasks {summary.get('tasks_completed')}/"
               f"{summary.get('tasks_total')}, depletions {summary.get('battery_depletions')}", flush=True)
-    return {"soak_runs": runs, "soak_all_done_frac": round(done / runs, 4), "soak_depletions": depletions,
-            "soak_pad_handovers_max": handovers}
+    figures = {"soak_runs": runs, "soak_all_done_frac": round(done / runs, 4), "soak_depletions": depletions,
+               "soak_pad_handovers_max": handovers}
+    return BenchResult(figures, samples=dict.fromkeys(("soak_all_done_frac", "soak_depletions", "soak_pad_handovers_max"),
+                                                      runs))
 
 
-def run(quick: bool = False) -> dict:
+def run(quick: bool = False) -> BenchResult:
     seeds, faults, robots, tasks = ((0,), ("agent_kill", "lossy20"), 2, 3) if quick else (SEEDS, FAULTS, 3, None)
-    started = time.monotonic()
     rows: list[Run] = []
     clean: dict[int, Run] = {}
     repeat: dict[int, Run] = {}
@@ -423,11 +428,20 @@ def run(quick: bool = False) -> dict:
         "runs": [{k: (sorted(v) if isinstance(v, set) else v) for k, v in vars(r).items()}
                  for r in rows + list(repeat.values())],
     }
+    energy_seeds = sum(1 for s in seeds if clean[s].energy_j > 0)
+    result = BenchResult(figures, settings={"seeds": list(seeds), "faults": list(faults), "robots": robots, "tasks": tasks})
+    result.samples.update({
+        "chaos_tasks_lost": len(faulted), "chaos_depletions": len(faulted),
+        "chaos_items_redone": sum(1 for r in faulted if r.fault != "twin_kill"),
+        "twin_restart_items_redone": sum(1 for r in faulted if r.fault == "twin_kill"),
+        "chaos_false_failures": len(rows), "chaos_replays_accepted": replayed,
+        "chaos_recovery_s_p50": len(recoveries), "chaos_recovery_s_max": len(recoveries),
+        "lossy20_energy_over_clean": len(lossy), "clean_all_done_frac": len(clean),
+        "clean_repeat_energy_over_clean": energy_seeds, "clean_repeat_tasks_differ": len(seeds)})
+    # (it was the suite's own "meta" note before the JSON had a meta block)
+    result.notes["chaos_recovery_s_p50"] = f"median of {len(recoveries)} recoveries: read the max beside it"
     if not quick and SOAK_RUNS:
-        figures.update(_soak(SOAK_RUNS))
-    figures["meta"] = {"quick": quick, "seeds": list(seeds), "faults": list(faults), "robots": robots, "tasks": tasks,
-                       "duration_s": round(time.monotonic() - started, 1),
-                       "note": "recovery p50 over few samples: read the max beside it"}
+        result.update(_soak(SOAK_RUNS))
     figures["goals"] = {"chaos_tasks_lost": 0, "chaos_items_redone": 0, "chaos_false_failures": 0,
                         "chaos_replays_accepted": 0, "chaos_depletions": 0, "lossy20_energy_over_clean": "<= 1.2",
                         "soak_all_done_frac": 1.0}
@@ -438,4 +452,4 @@ def run(quick: bool = False) -> dict:
                  "soak_all_done_frac", "soak_depletions", "soak_pad_handovers_max"):
         if name in figures:
             print(f"{name:<28} {figures[name]}")
-    return figures
+    return result

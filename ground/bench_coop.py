@@ -25,6 +25,9 @@
     torch on the same weights (the training checkpoint named in the card, when present;
     otherwise the same architecture with fresh weights, which times the same), one
     thread each, in one process (``onnx_vit_ms``, ``torch_vit_ms``).
+
+Samples: evaluation episodes (seeds x episodes, per layout and fleet size, or over all six
+for the means) in (a), test frames and approach runs in (b), timed frames in (c).
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ from statistics import median
 
 import numpy as np
 
+from ground.bench_result import BenchResult
 from models.cards import ModelError
 from models.onnx_policy import shipped_model
 
@@ -58,7 +62,7 @@ def _print_table(title: str, header: list[str], rows: list[list]) -> None:
 # ----------------------------------------------------------------------------- (a)
 
 
-def cooperation(quick: bool, out_dir: Path) -> dict[str, float]:
+def cooperation(quick: bool, out_dir: Path) -> BenchResult:
     from ground.train_maddpg import Config, JointSpaces, Learner, evaluate, train
     from twin.multirobot_env import MultiRobotEnv
 
@@ -87,6 +91,8 @@ def cooperation(quick: bool, out_dir: Path) -> dict[str, float]:
                   flush=True)
     rows = []
     figures: dict[str, float] = {}
+    samples: dict[str, int] = {}
+    per_cell = len(seeds) * episodes  # evaluation episodes behind one (algorithm, layout, fleet size)
     for algo in ("maddpg", "ddpg"):
         reach, coll, ttg = [], [], []
         for layout in LAYOUTS:
@@ -101,16 +107,19 @@ def cooperation(quick: bool, out_dir: Path) -> dict[str, float]:
                 ttg.append(t)
                 figures[f"{algo}_{layout.replace('-', '_')}_{n}_reach_rate"] = r
                 figures[f"{algo}_{layout.replace('-', '_')}_{n}_collisions_per_ep"] = c
+                samples[f"{algo}_{layout.replace('-', '_')}_{n}_reach_rate"] = per_cell
+                samples[f"{algo}_{layout.replace('-', '_')}_{n}_collisions_per_ep"] = per_cell
         figures[f"{algo}_reach_rate"] = float(np.mean(reach))
         figures[f"{algo}_collisions_per_ep"] = float(np.mean(coll))
         figures[f"{algo}_time_to_goal_s"] = float(np.nanmean(ttg)) if np.isfinite(ttg).any() else float("nan")
+        samples[f"{algo}_reach_rate"] = samples[f"{algo}_collisions_per_ep"] = per_cell * len(LAYOUTS) * len(FLEET_SIZES)
     _print_table(f"(a) cooperation: {len(seeds)} seed(s) x {episodes} episodes, trained {steps} joint steps with 3 robots",
                  ["algo", "layout", "robots", "reach_rate", "collisions/ep", "time_to_goal_s", "all_reached"], rows)
     _print_table("(a) summary (mean over layouts and fleet sizes)", ["algo", "reach_rate", "collisions/ep", "time_to_goal_s"],
                  [[a, figures[f"{a}_reach_rate"], figures[f"{a}_collisions_per_ep"], figures[f"{a}_time_to_goal_s"]] for a in ("maddpg", "ddpg")])
     figures["coop_seeds"] = float(len(seeds))
     figures["coop_train_steps"] = float(steps)
-    return figures
+    return BenchResult(figures, samples)
 
 
 def _trained_learner(Config, JointSpaces, Learner, config, out_dir: Path):
@@ -128,7 +137,7 @@ def _trained_learner(Config, JointSpaces, Learner, config, out_dir: Path):
 # ----------------------------------------------------------------------------- (b)
 
 
-def perception(quick: bool, out_dir: Path) -> dict[str, float]:
+def perception(quick: bool, out_dir: Path) -> BenchResult:
     from ground.train_vit import metrics_of
     from models.onnx_detector import OnnxDetector, preprocess
     from twin.vit_dataset import render_split
@@ -149,8 +158,12 @@ def perception(quick: bool, out_dir: Path) -> dict[str, float]:
     _print_table(f"(b) detectors on {len(x)} unseen test frames (unseen layouts and hues)",
                  ["model", "macro_f1", "2-class_f1", "f1_left", "f1_centre", "f1_right", "dist_acc", "dist_within_1_bin", "params"], rows)
     figures["perception_test_frames"] = float(len(x))
-    figures.update(approach_runs(detectors["vit"], 3 if quick else 20))
-    return figures
+    samples = {f"{name}_{figure}": len(x) for name in detectors for figure in ("f1", "distance_accuracy", "f1_two_class")}
+    approach = approach_runs(detectors["vit"], 3 if quick else 20)
+    figures.update(approach)
+    runs = int(approach["approach_runs"])
+    samples.update(vit_first_detection_m=runs - int(approach["vit_approach_missed"]), vit_approach_missed=runs)
+    return BenchResult(figures, samples)
 
 
 def approach_runs(detector, runs: int) -> dict[str, float]:
@@ -223,7 +236,7 @@ def approach_runs(detector, runs: int) -> dict[str, float]:
 # ----------------------------------------------------------------------------- (c)
 
 
-def latency(quick: bool) -> dict[str, float]:
+def latency(quick: bool) -> BenchResult:
     import torch
 
     from models.networks_vision import build_detector
@@ -257,22 +270,24 @@ def latency(quick: bool) -> dict[str, float]:
         torch_ms = timed(lambda: net(xt))
     _print_table(f"(c) ViT latency at batch 1, median of {n}, one thread ({weights})", ["runtime", "ms", "vs torch"],
                  [["onnxruntime", onnx_ms, onnx_ms / torch_ms], ["eager torch", torch_ms, 1.0]])
-    return {"onnx_vit_ms": onnx_ms, "torch_vit_ms": torch_ms, "onnx_over_torch": onnx_ms / torch_ms}
+    return BenchResult({"onnx_vit_ms": onnx_ms, "torch_vit_ms": torch_ms, "onnx_over_torch": onnx_ms / torch_ms},
+                       samples={"onnx_vit_ms": n, "torch_vit_ms": n})  # medians of n timed frames
 
 
-def run(quick: bool) -> dict[str, float]:
+def run(quick: bool) -> BenchResult:
     for name in ("vit_detector", "cnn_detector"):
         if not shipped_model(name).exists():
             raise ModelError(shipped_model(name), "shipped detector is missing (train-vit + export-detector, see its card)")
     start = time.time()
     with tempfile.TemporaryDirectory(prefix="bench_coop_") as tmp:
-        figures = cooperation(quick, Path(tmp))
-    figures.update(perception(quick, Path(".")))
-    figures.update(latency(quick))
+        result = cooperation(quick, Path(tmp))
+    result.update(perception(quick, Path(".")))
+    result.update(latency(quick))
+    figures = result.figures
     figures["wall_s"] = time.time() - start
     goals = [("maddpg_reach_rate >= 0.95", figures["maddpg_reach_rate"] >= 0.95),
              ("maddpg collisions < ddpg", figures["maddpg_collisions_per_ep"] < figures["ddpg_collisions_per_ep"]),
              ("vit_f1 >= 0.95", figures["vit_f1"] >= 0.95), ("onnx_vit_ms <= 1.0", figures["onnx_vit_ms"] <= 1.0)]
     _print_table("goals of the issue" + (" (--quick: tiny budgets, not meaningful for (a))" if quick else ""),
                  ["goal", "met"], [[g, "yes" if ok else "no"] for g, ok in goals])
-    return figures
+    return result

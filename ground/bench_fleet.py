@@ -3,7 +3,9 @@
 Each run is ``python -m ground demo`` on ``warehouse`` (twin, one agent process per robot,
 the ground station, MOPFOA, 0.1 Wh batteries so that robots charge), judged by the twin's
 ground truth: success is every task done; depletions and collisions are the twin's
-counts; the real-time factor is simulated over wall-clock seconds of the whole run.
+counts; ``fleet_rtf_N`` is the twin's real-time factor (simulated seconds over the twin
+process's wall-clock seconds, ``twin_rtf`` in a row), while a row's ``rtf`` is simulated
+over wall-clock seconds of the whole run (start-up, scheduling and shut-down included).
 ``--quick`` runs one seed at 3 robots. A run that fails is copied to
 ``runs/bench-fleet-failures/`` (logs, MCAPs, summary) for replay.
 
@@ -12,6 +14,7 @@ Figures (stable names): ``fleet_success_N`` (mean task success rate at size N),
 ``fleet_depletions_total``, ``fleet_collisions_static_total``,
 ``fleet_collisions_robot_total``, ``fleet_collisions_person_total``, ``fleet_energy_j_N``
 (mean), ``fleet_rtf_N`` (mean), ``fleet_wall_s_N`` (mean) and ``runs`` (one row per run).
+Samples are runs: those at size N for the ``_N`` figures, all of them for the totals.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import statistics
 import tempfile
 from pathlib import Path
 
+from ground.bench_result import BenchResult
 from ground.demo import DemoConfig, run_demo
 
 SIZES = (3, 5, 8)
@@ -28,7 +32,7 @@ SEEDS = (0, 1, 2, 3, 4)
 FAILURES_DIR = Path("runs") / "bench-fleet-failures"
 
 
-def run(quick: bool = False) -> dict:
+def run(quick: bool = False) -> BenchResult:
     sizes, seeds = ((3,), (0,)) if quick else (SIZES, SEEDS)
     rows = []
     with tempfile.TemporaryDirectory(prefix="bench-fleet-") as tmp:
@@ -40,8 +44,11 @@ def run(quick: bool = False) -> dict:
                 row = {"robots": size, "seed": seed, "exit_code": result.exit_code, "error": result.error,
                        **{k: s.get(k) for k in ("tasks_completed", "tasks_total", "success_rate", "battery_depletions",
                                                 "collisions_static", "collisions_robot", "collisions_person", "energy_j",
-                                                "sim_time_s", "wall_time_s", "rtf", "charge_time_s")},
+                                                "sim_time_s", "wall_time_s", "rtf", "twin_wall_time_s",
+                                                "charge_time_s")},
                        "robots_that_charged": len(s.get("robots_that_charged", []))}
+                row["twin_rtf"] = (round(row["sim_time_s"] / row["twin_wall_time_s"], 3)
+                                   if row["sim_time_s"] and row["twin_wall_time_s"] else None)
                 if result.exit_code != 0:  # keep what went wrong for a look (replay info/plot/video)
                     kept = FAILURES_DIR / out.name
                     shutil.rmtree(kept, ignore_errors=True)
@@ -50,8 +57,9 @@ def run(quick: bool = False) -> dict:
                 rows.append(row)
                 print(f"bench fleet: {size} robots, seed {seed}: exit {result.exit_code}, tasks "
                       f"{row['tasks_completed']}/{row['tasks_total']}, depletions {row['battery_depletions']}, "
-                      f"static collisions {row['collisions_static']}, rtf {row['rtf']}, wall {row['wall_time_s']} s", flush=True)
+                      f"static collisions {row['collisions_static']}, twin rtf {row['twin_rtf']}, wall {row['wall_time_s']} s", flush=True)
     figures: dict = {"runs": rows}
+    samples: dict[str, int] = {}
 
     def total(key: str) -> int:
         return int(sum(r[key] or 0 for r in rows))
@@ -62,12 +70,16 @@ def run(quick: bool = False) -> dict:
         figures[f"fleet_all_done_{size}"] = round(statistics.fmean(
             r["exit_code"] == 0 for r in mine), 4)
         figures[f"fleet_energy_j_{size}"] = round(statistics.fmean(r["energy_j"] or 0.0 for r in mine), 1)
-        figures[f"fleet_rtf_{size}"] = round(statistics.fmean(r["rtf"] or 0.0 for r in mine), 3)
+        figures[f"fleet_rtf_{size}"] = round(statistics.fmean(r["twin_rtf"] or 0.0 for r in mine), 3)
         figures[f"fleet_wall_s_{size}"] = round(statistics.fmean(r["wall_time_s"] or 0.0 for r in mine), 1)
+        samples.update(dict.fromkeys((f"fleet_{name}_{size}" for name in ("success", "all_done", "energy_j", "rtf", "wall_s")),
+                                     len(mine)))
     figures["fleet_depletions_total"] = total("battery_depletions")
     figures["fleet_collisions_static_total"] = total("collisions_static")
     figures["fleet_collisions_robot_total"] = total("collisions_robot")
     figures["fleet_collisions_person_total"] = total("collisions_person")
+    samples.update(dict.fromkeys((f"fleet_{name}_total" for name in ("depletions", "collisions_static", "collisions_robot",
+                                                                    "collisions_person")), len(rows)))
     print(f"{'robots':>6} {'success':>8} {'all done':>9} {'energy J':>9} {'rtf':>6} {'wall s':>7}")
     for size in sizes:
         print(f"{size:>6} {figures[f'fleet_success_{size}']:8.0%} {figures[f'fleet_all_done_{size}']:9.0%} "
@@ -76,4 +88,4 @@ def run(quick: bool = False) -> dict:
           f"robot {figures['fleet_collisions_robot_total']} person {figures['fleet_collisions_person_total']}")
     figures["goals"] = {"fleet_success_N": 1.0, "fleet_depletions_total": 0, "fleet_collisions_static_total": 0,
                         "fleet_rtf_5": ">= 5"}
-    return figures
+    return BenchResult(figures, samples)

@@ -5,7 +5,9 @@
   loss from MAVLink sequence gaps at the ground (``telemetry_loss_32x10hz``), and the
   ground process's CPU per robot (it relays positions to the other 31 as well).
 - **upload**: 100-item mission uploads to one agent, clean and through the netem proxy at
-  20 % loss each way; p50 / p99 latency.
+  20 % loss each way; p50 / p99 latency (the p99 figures are the max, and say so in the
+  JSON's notes, while there are fewer than 100 uploads: 30 clean and 5 lossy, 5 and 1 in
+  ``--quick``).
 - **sequence numbers**: one agent streaming at 20 Hz through the proxy, clean and at 20 %
   drop: the loss the ground reads from MAVLink sequence gaps, counted as pymavlink and
   MAVProxy count it (a repeated number is a lap of 255 lost),
@@ -26,6 +28,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from ground.bench_result import BenchResult, percentile_or_max
 from ground.fleet_link import FleetLink
 from ground.netem import Impairment, NetemProxy
 from models.fleet import DEFAULT_STREAMS_HZ
@@ -86,11 +89,6 @@ def _stock_gcs(quick: bool) -> dict[str, float]:
     return {"gcs_ops_ok": ok, "gcs_ops_total": len(results)}
 
 
-def _percentile(values: list[float], q: float) -> float:
-    ordered = sorted(values)
-    return ordered[min(len(ordered) - 1, int(round(q * (len(ordered) - 1))))]
-
-
 def _mission(n: int) -> list[MissionItem]:
     return [MissionItem.waypoint(0.3 + 0.01 * (i % 100), 0.3, float(i % 3)) for i in range(n)]
 
@@ -119,8 +117,12 @@ def _seq_loss(key: SigningKey, key_path: Path, drops: tuple[float, ...], seconds
     return out
 
 
-def run(quick: bool) -> dict[str, float]:
+def run(quick: bool) -> BenchResult:
+    """Samples are runs: one measurement window for the telemetry and each sequence-number figure, one
+    MAVProxy session, one upload per sample of the upload figures."""
     figures: dict[str, float] = {}
+    samples: dict[str, int] = {}
+    notes: dict[str, str] = {}
     robots, hz = 32, 10.0
     measure_s = 5.0 if quick else 60.0
     with tempfile.TemporaryDirectory() as tmp:
@@ -145,6 +147,8 @@ def run(quick: bool) -> dict[str, float]:
         figures["telemetry_msgs_per_s"] = round(received / wall, 1)
         figures["ground_cpu_share_per_robot"] = round(cpu / wall / robots, 5)
         figures["relayed_per_s"] = round(ground.stats.relayed / max(wall, 1e-9), 1)
+        samples.update(dict.fromkeys(("telemetry_loss_32x10hz", "telemetry_msgs_per_s", "ground_cpu_share_per_robot",
+                                      "relayed_per_s"), 1))
         print(f"telemetry: {robots} agents x {len(DEFAULT_STREAMS_HZ)} streams x {hz:g} Hz for {measure_s:g} s: {received} of {expected} packets "
               f"(loss {figures['telemetry_loss_32x10hz']:.3%}), ground CPU {cpu / wall:.1%} "
               f"({figures['ground_cpu_share_per_robot']:.3%} per robot)", flush=True)
@@ -177,14 +181,22 @@ def run(quick: bool) -> dict[str, float]:
         measured = _seq_loss(key, key_path, tuple(drops.values()), 3.0 if quick else 30.0)
         for (name, drop), (seq_loss, true_loss, packets) in zip(drops.items(), measured):
             figures[name] = round(abs(seq_loss - true_loss), 5)
+            samples[name] = 1
             print(f"sequence numbers at {drop:.0%} drop: a GCS reads {seq_loss:.2%} loss, true loss {true_loss:.2%} "
                   f"({packets} packets): error {figures[name]:.3%}", flush=True)
-    figures.update(_stock_gcs(quick))
-    figures["upload100_p50_ms"] = round(statistics.median(clean_ms), 1)
-    figures["upload100_p99_ms"] = round(_percentile(clean_ms, 0.99), 1)
-    figures["upload100_loss20_p50_ms"] = round(statistics.median(lossy_ms), 1)
-    figures["upload100_loss20_p99_ms"] = round(_percentile(lossy_ms, 0.99), 1)
-    print(f"upload of 100 items: clean p50 {figures['upload100_p50_ms']:.0f} ms, p99 {figures['upload100_p99_ms']:.0f} ms "
-          f"({len(clean_ms)} runs); 20 % loss p50 {figures['upload100_loss20_p50_ms']:.0f} ms, "
-          f"p99 {figures['upload100_loss20_p99_ms']:.0f} ms ({len(lossy_ms)} runs)", flush=True)
-    return figures
+    gcs = _stock_gcs(quick)
+    figures.update(gcs)
+    samples.update(dict.fromkeys(gcs, 1))
+    for prefix, runs in (("upload100", clean_ms), ("upload100_loss20", lossy_ms)):
+        p99, note = percentile_or_max(runs, 0.99)
+        figures[f"{prefix}_p50_ms"] = round(statistics.median(runs), 1)
+        figures[f"{prefix}_p99_ms"] = round(p99, 1)
+        samples[f"{prefix}_p50_ms"] = samples[f"{prefix}_p99_ms"] = len(runs)
+        if note:
+            notes[f"{prefix}_p99_ms"] = note
+    tail = {name: "max" if name in notes else "p99" for name in ("upload100_p99_ms", "upload100_loss20_p99_ms")}
+    print(f"upload of 100 items: clean p50 {figures['upload100_p50_ms']:.0f} ms, {tail['upload100_p99_ms']} "
+          f"{figures['upload100_p99_ms']:.0f} ms ({len(clean_ms)} runs); 20 % loss p50 "
+          f"{figures['upload100_loss20_p50_ms']:.0f} ms, {tail['upload100_loss20_p99_ms']} "
+          f"{figures['upload100_loss20_p99_ms']:.0f} ms ({len(lossy_ms)} runs)", flush=True)
+    return BenchResult(figures, samples, notes)

@@ -17,6 +17,10 @@
 (d) latency of one decision (one observation -> Q-values) with onnxruntime and with
     eager torch on the same weights, in one process (``onnx_pdqn_us``, ``torch_pdqn_us``);
     building the observation is timed separately (``obs_build_us``).
+
+Samples: seeds per algorithm in (a), maps in (b) (the successes, for a path ratio), starts
+in (c), timed batches in (d). ``--quick`` lowers (a)'s success threshold (0.8, not 0.9);
+the JSON's notes say so beside each (a) figure.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from statistics import median
 
 import numpy as np
 
+from ground.bench_result import BenchResult
 from models.onnx_policy import OnnxQPolicy, shipped_model
 
 
@@ -56,12 +61,15 @@ TASKS = {
 }
 
 
-def sample_efficiency(quick: bool, out_dir: Path) -> dict[str, float]:
+FULL_THRESHOLD, QUICK_THRESHOLD = 0.9, 0.8  # greedy success rate on held-out maps that ends (a)'s count
+
+
+def sample_efficiency(quick: bool, out_dir: Path) -> BenchResult:
     from ground.train_dqn import Config, train
 
     seeds = [1] if quick else [1, 2, 3, 4, 5]
     budget = 15_000 if quick else 60_000
-    threshold = 0.8 if quick else 0.9
+    threshold = QUICK_THRESHOLD if quick else FULL_THRESHOLD
     eval_every = 2_500 if quick else 1_000  # the resolution of "steps to threshold"
     figures: dict[str, float] = {"seeds": float(len(seeds))}
     for task, env_kwargs in TASKS.items():
@@ -95,7 +103,12 @@ def sample_efficiency(quick: bool, out_dir: Path) -> dict[str, float]:
                         f"per_over_uniform_steps{suffix}": float(med["pdqn"] / med["dqn"]),
                         f"pdqn_runs_censored{suffix}": float(censored["pdqn"]),
                         f"dqn_runs_censored{suffix}": float(censored["dqn"])})
-    return figures
+    measured = [name for name in figures if name != "seeds"]
+    notes = {}
+    if quick:
+        notes = dict.fromkeys(measured, f"--quick: steps until a success rate of {QUICK_THRESHOLD} (full run: "
+                                        f"{FULL_THRESHOLD}) on 50 evaluation maps (full: 100), budget {budget} steps")
+    return BenchResult(figures, samples=dict.fromkeys(measured, len(seeds)), notes=notes)
 
 
 # ----------------------------------------------------------------------------- (b)
@@ -141,7 +154,7 @@ class _CostGreedy:
         return q
 
 
-def generalisation(quick: bool) -> dict[str, float]:
+def generalisation(quick: bool) -> BenchResult:
     from ground.planners import astar
     from models.learned_planner import LearnedPlanner
     from models.scenario import load_scenario
@@ -155,6 +168,7 @@ def generalisation(quick: bool) -> dict[str, float]:
     dynamic = scenario_episodes(scenarios, np.random.default_rng(2024), movers=4, mover_radius=(1,))
     policy = OnnxQPolicy.load(shipped_model("pdqn_general"))
     figures: dict[str, float] = {"maps": float(count)}
+    samples: dict[str, int] = {}
     rows = []
     for name, episodes in (("static", static), ("dynamic", dynamic)):
         env = GridVecEnv(len(episodes), "general", episodes=episodes, seed=0)
@@ -170,11 +184,14 @@ def generalisation(quick: bool) -> dict[str, float]:
                             for s, e in zip(scenarios, episodes)])
         ratio = res["path_m"][ok] / astar_m[ok]
         figures[f"pdqn_path_over_astar_{name}"] = float(ratio.mean()) if ok.any() else math.nan
+        samples.update({f"pdqn_success_{name}": len(episodes), f"pdqn_collision_{name}": len(episodes),
+                        f"pdqn_timeout_{name}": len(episodes), f"pdqn_path_over_astar_{name}": int(ok.sum())})
         rows.append([name, count, float(ok.mean()), float(res["collided"].mean()), figures[f"pdqn_timeout_{name}"],
                      figures[f"pdqn_path_over_astar_{name}"], float(np.max(ratio)) if ok.any() else math.nan, wall])
         if name == "static":
             figures["pdqn_path_over_astar"] = figures["pdqn_path_over_astar_static"]
             figures["pdqn_optimal_rate_static"] = float(np.mean(ratio <= 1 + 1e-9)) if ok.any() else math.nan
+            samples["pdqn_path_over_astar"] = samples["pdqn_optimal_rate_static"] = int(ok.sum())
             static_res = res
     _print_table(f"(b) shipped general PDQN (onnxruntime) on {count} generated scenarios never seen in training "
                  f"(loading them took {load_s:.0f} s)",
@@ -199,13 +216,14 @@ def generalisation(quick: bool) -> dict[str, float]:
     print(f"  reference: descending the static cost-to-go and ignoring the movers succeeds on "
           f"{greedy['success'].mean():.3f} of the dynamic maps (collisions {greedy['collided'].mean():.3f})")
     print(f"  the agent's planner (models.learned_planner, batch 1) agrees with the batched rollout on {agree}/{checked} maps")
-    return figures
+    samples.update(agent_path_agrees_frac=checked, greedy_ignoring_movers_success_dynamic=len(dynamic))
+    return BenchResult(figures, samples)
 
 
 # ----------------------------------------------------------------------------- (c)
 
 
-def paper2(quick: bool) -> dict[str, float]:
+def paper2(quick: bool) -> BenchResult:
     from ground.planners import PLANNERS, bfs
     from models.observation import PAPER2_V1
     from models.scenario import load_scenario
@@ -214,6 +232,7 @@ def paper2(quick: bool) -> dict[str, float]:
     scenario = load_scenario("greenhouse")
     grid = scenario.grid
     figures: dict[str, float] = {}
+    samples: dict[str, int] = {}
     rows = []
     for key, name in (("centralised", "dqn_greenhouse"), ("federated", "fedavg_dqn_greenhouse")):
         path = shipped_model(name)
@@ -230,6 +249,8 @@ def paper2(quick: bool) -> dict[str, float]:
         figures[f"paper2_{key}_test_success"] = float(ok.mean())
         figures[f"paper2_{key}_shortest_rate"] = float(np.mean(ratio <= 1 + 1e-9) * ok.mean()) if ok.any() else 0.0
         figures[f"paper2_{key}_path_over_bfs"] = float(ratio.mean()) if ok.any() else math.nan
+        samples.update({f"paper2_{key}_test_success": len(episodes), f"paper2_{key}_shortest_rate": len(episodes),
+                        f"paper2_{key}_path_over_bfs": int(ok.sum())})
         rows.append([key, name, len(episodes), float(ok.mean()), figures[f"paper2_{key}_shortest_rate"],
                      figures[f"paper2_{key}_path_over_bfs"]])
     _print_table("(c) paper-2 models on greenhouse, tested from every free cell",
@@ -257,13 +278,13 @@ def paper2(quick: bool) -> dict[str, float]:
     _print_table(f"    planners on greenhouse from robot 1's start {start} to the charger {goal} "
                  "(4-connected; search space = cells expanded / tree nodes; a learned policy searches only its path)",
                  ["planner", "path cells", "length m", "search space"], table)
-    return figures
+    return BenchResult(figures, samples)
 
 
 # ----------------------------------------------------------------------------- (d)
 
 
-def latency(quick: bool) -> dict[str, float]:
+def latency(quick: bool) -> BenchResult:
     import onnx
     import torch
     from onnx import numpy_helper
@@ -313,20 +334,22 @@ def latency(quick: bool) -> dict[str, float]:
                  ["runtime", "us per decision"], [["onnxruntime", onnx_us], ["eager torch", torch_us],
                                                    ["(observation build)", obs_us]])
     print(f"  onnxruntime / torch = {onnx_us / torch_us:.2f}; outputs differ by {diff:.1e}")
-    return {"onnx_pdqn_us": onnx_us, "torch_pdqn_us": torch_us, "obs_build_us": obs_us,
-            "onnx_over_torch": onnx_us / torch_us}
+    figures = {"onnx_pdqn_us": onnx_us, "torch_pdqn_us": torch_us, "obs_build_us": obs_us,
+               "onnx_over_torch": onnx_us / torch_us}
+    return BenchResult(figures, samples=dict.fromkeys(figures, 5))  # best of 5 timed batches
 
 
-def run(quick: bool) -> dict[str, float]:
+def run(quick: bool) -> BenchResult:
     import tempfile
 
-    figures: dict[str, float] = {}
+    result = BenchResult({})
+    figures = result.figures
     start = time.time()
     with tempfile.TemporaryDirectory(prefix="bench-planning-") as tmp:
-        figures.update(sample_efficiency(quick, Path(tmp)))
-    figures.update(generalisation(quick))
-    figures.update(paper2(quick))
-    figures.update(latency(quick))
+        result.update(sample_efficiency(quick, Path(tmp)))
+    result.update(generalisation(quick))
+    result.update(paper2(quick))
+    result.update(latency(quick))
     figures["wall_s"] = time.time() - start
     goals = [("pdqn_success_static", ">=", 0.99), ("pdqn_path_over_astar", "<=", 1.05),
              ("pdqn_success_dynamic", ">=", 0.95), ("per_over_uniform_steps", "<", 1.0),
@@ -340,4 +363,4 @@ def run(quick: bool) -> dict[str, float]:
         rows.append([key, value, f"{op} {goal:g}", "yes" if met else "NO"])
     _print_table(f"goals{' (quick run: small budgets, not the reported figures)' if quick else ''}",
                  ["figure", "value", "goal", "met"], rows)
-    return figures
+    return result

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import pybullet as p
 
+from ground.bench_result import BenchResult
 from models.scenario import load_scenario
 from twin.bridge_server import BridgeConfig, LockstepBridge
 from twin.scripted import ScriptedDriver, assign_round_robin
@@ -104,7 +105,8 @@ def lockstep_rtf(robots: int, sim_s: float) -> tuple[float, float]:
                 proc.wait(timeout=10)
 
 
-def run(quick: bool) -> dict[str, float]:
+def run(quick: bool) -> BenchResult:
+    """Every figure is one timed run (samples 1), ``cpu_count`` aside."""
     sim_s = 5.0 if quick else 20.0
     figures: dict[str, float] = {}
     print(f"twin real-time factor, {SCENARIO_SPEC}, 240 Hz physics, 20 Hz control, camera 5 Hz, {sim_s:g} s simulated each")
@@ -122,4 +124,5 @@ def run(quick: bool) -> dict[str, float]:
     figures["inproc_over_bare_4"] = round(figures["rtf_inproc_4"] / figures["rtf_bare_4"], 3)
     figures["cpu_count"] = os.cpu_count() or 0
     print(f"lockstep / bare (4 robots) = {figures['lockstep_over_bare_4']:.2f}")
-    return figures
+    return BenchResult(figures, samples={name: 1 for name in figures if name != "cpu_count"},
+                       settings={"scenario": SCENARIO_SPEC, "sim_s": sim_s})

@@ -263,8 +263,9 @@ def run_demo(config: DemoConfig) -> DemoResult:
         return DemoResult(exit_code or 3, out, None, error or "no twin report")
     wall = time.monotonic() - started
     truth = out / "twin" / "truth.mcap"
-    summary = build_summary(report, truth, {"wall_time_s": round(wall, 2), "missions_finished": ok,
-                                            "scheduler": plan.algorithm, "chosen_objectives": plan.front[plan.chosen].tolist()})
+    summary = build_summary(report, truth, wall_time_s=wall,
+                            reported={"missions_finished": ok, "scheduler": plan.algorithm,
+                                      "chosen_objectives": plan.front[plan.chosen].tolist()})
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if config.plots:
         poses, battery = read_truth(truth)
@@ -278,7 +279,8 @@ def run_demo(config: DemoConfig) -> DemoResult:
           f"charged {summary['charge_time_s']:.0f} s ({summary['charge_cost']:.6f} {summary['currency'] or ''}) by robots "
           f"{', '.join(summary['robots_that_charged']) or 'none'}\ncollisions static {summary['collisions_static']} robot "
           f"{summary['collisions_robot']} person {summary['collisions_person']}, depletions {summary['battery_depletions']}, "
-          f"sim {summary['sim_time_s']:.0f} s in {wall:.0f} s wall (rtf {report['rtf']})")
+          f"sim {summary['sim_time_s']:.0f} s in {wall:.0f} s wall (rtf {summary['rtf']}; the twin's own "
+          f"{summary['twin_wall_time_s']:.0f} s, rtf {report['rtf']})")
     if config.plots:
         print(f"summary {out / 'summary.json'}; plots {out / 'paths.png'}, {out / 'soc.png'}, {out / 'front.png'}")
     if not exit_code and summary["battery_depletions"]:

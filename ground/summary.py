@@ -2,7 +2,13 @@
 
 Idle time: per robot, the time it stood still (under 1 cm/s) and was not charging,
 summed over robots. Paths and state of charge come from ``/truth/pose/robot/<id>`` and
-``/truth/battery/<id>``; nothing an agent reported is used.
+``/truth/battery/<id>``; nothing an agent reported is used at the top level.
+
+Times: ``sim_time_s`` is the twin's clock, ``wall_time_s`` the wall-clock length of the
+whole run as the caller measured it, ``rtf`` their ratio; ``twin_wall_time_s`` is the twin
+process's own wall time (its report's ``rtf`` is ``sim_time_s / twin_wall_time_s``). What
+the ground or the agents *say* (missions finished, the schedule they chose) goes under
+``reported``, apart from the truth.
 """
 
 from __future__ import annotations
@@ -19,7 +25,7 @@ from models.scenario import Scenario
 IDLE_SPEED_MPS = 0.01
 SUMMARY_KEYS = ("tasks_completed", "tasks_total", "success_rate", "path_length_m", "energy_j", "idle_time_s",
                 "collisions_static", "collisions_robot", "collisions_person", "battery_depletions", "sim_time_s",
-                "wall_time_s", "rtf")
+                "wall_time_s", "rtf", "twin_wall_time_s")
 
 
 def read_truth(path: Path) -> tuple[dict[int, list[tuple[float, float, float]]], dict[int, list[tuple[float, float, bool]]]]:
@@ -50,16 +56,23 @@ def idle_time_s(poses, battery) -> float:
     return total
 
 
-def build_summary(report: dict, truth_path: Path, extra: dict | None = None) -> dict:
+def build_summary(report: dict, truth_path: Path, *, wall_time_s: float, reported: dict | None = None) -> dict:
+    """The summary of a run from the twin's ``report`` and ``truth_path`` (truth.mcap); ``wall_time_s``
+    is the whole run's wall-clock length [s]; ``reported`` (what the ground or agents say) is kept
+    under its own key."""
     poses, battery = read_truth(truth_path)
-    summary = {key: report.get(key) for key in SUMMARY_KEYS if key != "idle_time_s"}
+    computed_here = ("idle_time_s", "wall_time_s", "rtf", "twin_wall_time_s")
+    summary = {key: report.get(key) for key in SUMMARY_KEYS if key not in computed_here}
     summary["idle_time_s"] = round(idle_time_s(poses, battery), 2)
+    summary["wall_time_s"] = wall = round(wall_time_s, 2)
+    sim = summary["sim_time_s"]
+    summary["rtf"] = round(sim / wall, 3) if sim is not None and wall > 0 else None  # of this record's own two times
+    summary["twin_wall_time_s"] = report.get("wall_time_s")
     summary.update(charge_time_s=report["charge_time_s"], charge_cost=report["charge_cost"], currency=report["currency"],
                    energy_charged_j=report["energy_charged_j"], robots=report["robots"],
                    min_soc_frac={str(r): round(min(s for _, s, _ in series), 4) for r, series in battery.items()},
                    robots_that_charged=sorted(r for r, v in report["robots"].items() if v["charge_time_s"] > 0))
-    if extra:
-        summary.update(extra)
+    summary["reported"] = dict(reported or {})
     return summary
 
 

@@ -7,18 +7,20 @@ small margin) to an obstacle or to the arena wall, so a robot whose centre stays
 cells does not touch static geometry.
 
 Distance fields are 8-connected geodesic distances [m] (diagonal steps cost sqrt(2)
-cells and may not cut a blocked corner), ``inf`` where unreachable.
+cells and may not cut a blocked corner), ``inf`` where unreachable. The moves, their
+rule and the searches live in ``models.grid_moves``; this class applies them to a
+scenario's grid (``SCAN_8`` order).
 """
 
 from __future__ import annotations
 
-import heapq
 import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from models import grid_moves
 from models.constants import EPUCK
 from models.errors import NoPathError
 
@@ -26,10 +28,6 @@ if TYPE_CHECKING:
     from models.scenario import Scenario
 
 INFLATION_MARGIN_M = 0.005  # [m] beyond the body radius
-
-# (d_row, d_col, cost in cells)
-_MOVES_8 = [(-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0),
-            (-1, -1, math.sqrt(2)), (-1, 1, math.sqrt(2)), (1, -1, math.sqrt(2)), (1, 1, math.sqrt(2))]
 
 
 @dataclass(frozen=True, eq=False)
@@ -76,8 +74,7 @@ class OccupancyGrid:
         return ((cell[1] + 0.5) * self.cell_m, (cell[0] + 0.5) * self.cell_m)
 
     def is_free(self, cell: tuple[int, int]) -> bool:
-        rows, cols = self.shape
-        return 0 <= cell[0] < rows and 0 <= cell[1] < cols and not self.occupied[cell]
+        return grid_moves.is_free(self.occupied, cell)
 
     def is_free_xy(self, x: float, y: float) -> bool:
         return self.in_bounds_xy(x, y) and not self.occupied[self.cell_of(x, y)]
@@ -85,17 +82,8 @@ class OccupancyGrid:
     # -- search -------------------------------------------------------------------------
 
     def neighbours(self, cell: tuple[int, int]) -> list[tuple[tuple[int, int], float]]:
-        """Free 8-neighbours of a cell with their step cost [m]; no corner cutting."""
-        out = []
-        r, c = cell
-        for dr, dc, cost in _MOVES_8:
-            n = (r + dr, c + dc)
-            if not self.is_free(n):
-                continue
-            if dr and dc and not (self.is_free((r + dr, c)) and self.is_free((r, c + dc))):
-                continue
-            out.append((n, cost * self.cell_m))
-        return out
+        """Free 8-neighbours of a cell with their step cost [m]; no corner cutting (``grid_moves.moves``)."""
+        return [(n, cost * self.cell_m) for n, cost in grid_moves.moves(self.occupied, cell, grid_moves.SCAN_8)]
 
     def distance_field(self, goal_xy: tuple[float, float], blocked: np.ndarray | None = None) -> np.ndarray:
         """Geodesic distance [m] from every cell to the goal's cell (Dijkstra, 8-connected).
@@ -105,35 +93,7 @@ class OccupancyGrid:
         inside an obstacle reports everything else as unreachable rather than failing.
         """
         occ = self.occupied if blocked is None else (self.occupied | blocked)
-        rows, cols = occ.shape
-        free = ~occ.ravel()
-        dist = np.full(rows * cols, np.inf)
-        goal = self.cell_of(*goal_xy)
-        start = goal[0] * cols + goal[1]
-        dist[start] = 0.0
-        if not free[start]:
-            return dist.reshape(rows, cols)
-        heap = [(0.0, start)]
-        moves = [(dr, dc, cost * self.cell_m) for dr, dc, cost in _MOVES_8]
-        while heap:
-            d, idx = heapq.heappop(heap)
-            if d > dist[idx]:
-                continue
-            r, c = divmod(idx, cols)
-            for dr, dc, cost in moves:
-                nr, nc = r + dr, c + dc
-                if nr < 0 or nr >= rows or nc < 0 or nc >= cols:
-                    continue
-                n = nr * cols + nc
-                if not free[n]:
-                    continue
-                if dr and dc and not (free[(r + dr) * cols + c] and free[r * cols + c + dc]):
-                    continue
-                nd = d + cost
-                if nd < dist[n]:
-                    dist[n] = nd
-                    heapq.heappush(heap, (nd, n))
-        return dist.reshape(rows, cols)
+        return grid_moves.distance_field(occ, self.cell_of(*goal_xy), self.cell_m, grid_moves.SCAN_8)
 
     def reachable(self, from_xy: tuple[float, float], to_xy: tuple[float, float]) -> bool:
         """Whether ``to_xy`` can be reached from ``from_xy`` on the static map (cached per start cell)."""
@@ -155,8 +115,7 @@ class OccupancyGrid:
             raise NoPathError(start_xy, goal_xy)
         cells = [cell]
         while field[cell] > 0.0:
-            best = min(self.neighbours(cell), key=lambda nc: field[nc[0]] + nc[1])
-            cell = best[0]
+            cell = grid_moves.descend(self.occupied, field, cell, self.cell_m, grid_moves.SCAN_8)[0]  # type: ignore[index]
             cells.append(cell)
         return cells
 

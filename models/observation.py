@@ -43,7 +43,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from models import grid_moves
 from models.errors import ModelsError
+from models.grid_moves import cost_to_go_m
 
 
 class ObservationError(ModelsError):
@@ -109,7 +111,7 @@ class ObservationSpec:
 
 
 PAPER2_MOVES = ("up", "down", "left", "right")  # up = north = +row, right = east = +col
-PAPER2_DELTAS_RC = np.array([(1, 0), (-1, 0), (0, -1), (0, 1)], dtype=np.int64)
+PAPER2_DELTAS_RC = grid_moves.deltas(grid_moves.PAPER2_4)
 
 
 def paper2_spec(rows: int = 10, cols: int = 10) -> ObservationSpec:
@@ -126,9 +128,9 @@ def paper2_spec(rows: int = 10, cols: int = 10) -> ObservationSpec:
 
 # General moves: 8 compass moves then "stay". Row grows north, column grows east.
 MOVES_8 = ("N", "NE", "E", "SE", "S", "SW", "W", "NW", "stay")
-DELTAS_8_RC = np.array([(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1), (0, 0)], dtype=np.int64)
+DELTAS_8_RC = grid_moves.deltas(grid_moves.COMPASS_8, stay=True)
 MOVES_4 = ("N", "E", "S", "W", "stay")
-DELTAS_4_RC = np.array([(1, 0), (0, 1), (-1, 0), (0, -1), (0, 0)], dtype=np.int64)
+DELTAS_4_RC = grid_moves.deltas(grid_moves.COMPASS_4, stay=True)
 
 UNREACHABLE_COST = 2.0  # cost_to_go value of unreachable and off-map cells
 COST_CLIP = 1.5
@@ -163,56 +165,6 @@ def move_deltas(spec: ObservationSpec) -> np.ndarray:
     if spec.name == "paper2-xy":
         return PAPER2_DELTAS_RC
     return DELTAS_8_RC if spec.param("moves") == 8 else DELTAS_4_RC
-
-
-# ----------------------------------------------------------------------------- cost to go
-
-
-_MOVES_8_COST = [(dr, dc, math.hypot(dr, dc)) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if dr or dc]
-
-
-def cost_to_go_m(occupied: np.ndarray, goal_rc: np.ndarray, cell_m: float | np.ndarray, moves: int = 8) -> np.ndarray:
-    """Geodesic distance [m] to the goal cell on a batch of grids (8-connected).
-
-    ``occupied`` is bool ``[N, H, W]`` (or ``[H, W]``), ``goal_rc`` int ``[N, 2]`` (or
-    ``[2]``). Same rules as ``OccupancyGrid.distance_field``: diagonal steps cost sqrt(2)
-    cells and may not cut a blocked corner; the goal cell is 0, unreachable cells are
-    ``inf``, and a goal on a blocked cell leaves everything else unreachable. Computed by
-    vectorised Bellman-Ford relaxation over the whole batch (numpy, no Python loop over
-    cells), so a pool of training maps gets its fields in one call.
-    """
-    single = occupied.ndim == 2
-    occ = np.asarray(occupied, dtype=bool)[None] if single else np.asarray(occupied, dtype=bool)
-    goals = np.asarray(goal_rc, dtype=np.int64).reshape(-1, 2)
-    n, h, w = occ.shape
-    cell = np.broadcast_to(np.asarray(cell_m, dtype=np.float64), (n,)).reshape(n, 1, 1)
-    free = ~occ
-    dist = np.full((n, h + 2, w + 2), np.inf)
-    idx = np.arange(n)
-    goal_free = free[idx, goals[:, 0], goals[:, 1]]
-    dist[idx, goals[:, 0] + 1, goals[:, 1] + 1] = 0.0
-    freep = np.zeros((n, h + 2, w + 2), dtype=bool)
-    freep[:, 1:-1, 1:-1] = free
-    # For each move (dr, dc) from a neighbour u = v + (dr, dc) to v, where it is allowed.
-    allowed = []
-    for dr, dc, cost in _MOVES_8_COST:
-        if moves == 4 and dr and dc:
-            continue
-        ok = free & freep[:, 1 + dr:1 + dr + h, 1 + dc:1 + dc + w]
-        if dr and dc:
-            ok = ok & freep[:, 1 + dr:1 + dr + h, 1:1 + w] & freep[:, 1:1 + h, 1 + dc:1 + dc + w]
-        ok &= goal_free[:, None, None]
-        allowed.append((dr, dc, cost, ok))
-    inner = dist[:, 1:-1, 1:-1]
-    for _ in range(h * w):
-        before = inner.copy()
-        for dr, dc, cost, ok in allowed:
-            cand = dist[:, 1 + dr:1 + dr + h, 1 + dc:1 + dc + w] + cost * cell
-            np.minimum(inner, np.where(ok, cand, np.inf), out=inner)
-        if np.array_equal(before, inner):
-            break
-    out = inner.copy()
-    return out[0] if single else out
 
 
 # ----------------------------------------------------------------------------- builders

@@ -621,6 +621,59 @@ def _price(reader: _Reader) -> float:
     return float(value)
 
 
+PERSON_PATH_SPACING_M = 0.02  # [m] between the samples of a person's straight walk
+
+
+def segment_blocker(obstacles: tuple[Obstacle, ...], start: tuple[float, float], end: tuple[float, float],
+                    radius_m: float, *, arena: Arena | None = None, spacing_m: float = PERSON_PATH_SPACING_M,
+                    end_sample: bool = True, interpolation: str = "fraction",
+                    touching_blocks: bool = False) -> tuple[float, float, str] | None:
+    """The person-path clearance check: where a disc of ``radius_m`` walking straight from
+    ``start`` to ``end`` [m] first comes too close to the static geometry.
+
+    The segment is sampled at ``max(2, int(length / spacing_m) + end_sample)`` points,
+    both ends included. Returns ``(x, y, what)`` for the first blocked sample (``what`` is
+    "the arena wall" or "obstacle '<id>'", the wall checked first), or ``None`` when the
+    walk is clear. Two callers, two historical variants, kept exactly (each parameter
+    names one difference):
+
+    * the scenario validation (``_check_geometry``): the defaults; ``arena`` given, so a
+      sample closer than ``radius_m`` to the wall is blocked too;
+    * a random-walk person choosing its next target (``twin.people``): ``end_sample=False``
+      (one sample fewer), ``interpolation="linspace"`` (``numpy.linspace`` points instead
+      of ``start + (end - start) * k / (n - 1)``, which rounds differently),
+      ``touching_blocks=True`` (an obstacle exactly ``radius_m`` away blocks; the
+      validation lets it pass) and no ``arena`` (walls not checked).
+    """
+    import numpy as np
+
+    (x0, y0), (x1, y1) = start, end
+    steps = max(2, int(math.dist(start, end) / spacing_m) + (1 if end_sample else 0))
+    if interpolation == "linspace":
+        xs, ys = np.linspace(x0, x1, steps), np.linspace(y0, y1, steps)
+    elif interpolation == "fraction":
+        k = np.arange(steps)
+        xs, ys = x0 + (x1 - x0) * k / (steps - 1), y0 + (y1 - y0) * k / (steps - 1)
+    else:
+        raise ValueError(f"interpolation must be 'fraction' or 'linspace', got {interpolation!r}")
+    hits = []
+    if arena is not None:
+        inside = ((radius_m <= xs) & (xs <= arena.width_m - radius_m)
+                  & (radius_m <= ys) & (ys <= arena.height_m - radius_m))
+        hits.append(("the arena wall", ~inside))
+    for obstacle in obstacles:
+        gap = obstacle.distance_to(xs, ys)
+        hits.append((f"obstacle {obstacle.id!r}", ~(gap > radius_m) if touching_blocks else gap < radius_m))
+    if not hits:
+        return None
+    blocked = np.logical_or.reduce([h for _, h in hits])
+    if not blocked.any():
+        return None
+    first = int(np.argmax(blocked))
+    what = next(name for name, h in hits if h[first])
+    return (float(xs[first]), float(ys[first]), what)
+
+
 def _check_geometry(s: Scenario) -> None:
     """Placement and reachability checks that need the whole scenario."""
     radius = EPUCK.body_radius_m
@@ -669,16 +722,14 @@ def _check_geometry(s: Scenario) -> None:
             continue
         points = list(person.path.waypoints) + [person.path.waypoints[0]]
         for (x0, y0), (x1, y1) in zip(points, points[1:]):
-            steps = max(2, int(math.dist((x0, y0), (x1, y1)) / 0.02) + 1)
-            for k in range(steps):
-                x, y = x0 + (x1 - x0) * k / (steps - 1), y0 + (y1 - y0) * k / (steps - 1)
-                hit = blocker(x, y, person.radius_m)
-                if hit:
-                    raise ScenarioError(
-                        src, f"people[{i}].path.waypoints_m",
-                        f"person {person.id!r} walks through {hit} near ({x:.2f}, {y:.2f}) on its way from "
-                        f"({x0:g}, {y0:g}) to ({x1:g}, {y1:g}) (radius {person.radius_m:g} m)",
-                    )
+            blocked = segment_blocker(s.obstacles, (x0, y0), (x1, y1), person.radius_m, arena=s.arena)
+            if blocked:
+                x, y, hit = blocked
+                raise ScenarioError(
+                    src, f"people[{i}].path.waypoints_m",
+                    f"person {person.id!r} walks through {hit} near ({x:.2f}, {y:.2f}) on its way from "
+                    f"({x0:g}, {y0:g}) to ({x1:g}, {y1:g}) (radius {person.radius_m:g} m)",
+                )
 
     stand = radius + INFLATION_MARGIN_M  # a task point is where the robot's centre must get to
     for i, task in enumerate(s.tasks):

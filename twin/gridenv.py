@@ -55,6 +55,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
+from models import grid_moves
 from models.constants import EPUCK
 from twin.errors import TwinError
 from models.observation import (
@@ -303,7 +304,7 @@ def paper2_episodes(scenario: Scenario, region: str = "all", max_steps: int = 10
 # ----------------------------------------------------------------------------- the vector env
 
 _FOOT = np.array([(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1)], dtype=np.int64)
-_MOVER_DIRS = np.array([(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1)], dtype=np.int64)
+_MOVER_DIRS = grid_moves.deltas(grid_moves.COMPASS_8)  # a mover's heading index -> (d_row, d_col)
 MAX_MOVERS = 6
 
 
@@ -491,13 +492,8 @@ class GridVecEnv(VectorEnv):
         idx = np.arange(n)
         d = self.deltas[a]
         target = self.robot + d
-        inside = (target[:, 0] >= 0) & (target[:, 0] < h) & (target[:, 1] >= 0) & (target[:, 1] < w)
         tr, tc = np.clip(target[:, 0], 0, h - 1), np.clip(target[:, 1], 0, w - 1)
-        static_hit = ~inside | self.occ[idx, tr, tc]
-        diagonal = (d[:, 0] != 0) & (d[:, 1] != 0)
-        corner_a = self.occ[idx, np.clip(self.robot[:, 0] + d[:, 0], 0, h - 1), self.robot[:, 1]]
-        corner_b = self.occ[idx, self.robot[:, 0], np.clip(self.robot[:, 1] + d[:, 1], 0, w - 1)]
-        static_hit |= diagonal & (corner_a | corner_b)
+        static_hit = ~grid_moves.moves_allowed(self.occ, self.robot, d)  # off the map, a blocked cell or a cut corner
         mover_hit = ~static_hit & self.now[idx, tr, tc]
         collided = static_hit | mover_hit
         moved = ~collided
@@ -560,13 +556,8 @@ class GridVecEnv(VectorEnv):
         idx = np.arange(n)
         for k, d in enumerate(self.deltas):
             t = self.robot + d
-            ok = (t[:, 0] >= 0) & (t[:, 0] < h) & (t[:, 1] >= 0) & (t[:, 1] < w)
             tr, tc = np.clip(t[:, 0], 0, h - 1), np.clip(t[:, 1], 0, w - 1)
-            ok &= ~self.occ[idx, tr, tc] & ~self.now[idx, tr, tc]
-            if d[0] and d[1]:
-                ok &= ~self.occ[idx, np.clip(self.robot[:, 0] + d[0], 0, h - 1), self.robot[:, 1]]
-                ok &= ~self.occ[idx, self.robot[:, 0], np.clip(self.robot[:, 1] + d[1], 0, w - 1)]
-            out[:, k] = ok
+            out[:, k] = grid_moves.moves_allowed(self.occ, self.robot, d) & ~self.now[idx, tr, tc]
         return out
 
 

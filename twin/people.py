@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from models.scenario import Person, Scenario
+from models.scenario import Person, Scenario, segment_blocker
 
 BOXED_IN_PAUSE_S = 1.0  # a person with no clear way anywhere waits this long before looking again
 
@@ -32,10 +32,10 @@ class PersonMotion:
             self._target = self._draw_target() or (self.x_m, self.y_m)
 
     def _clear(self, x0: float, y0: float, x1: float, y1: float) -> bool:
-        steps = max(2, int(math.dist((x0, y0), (x1, y1)) / 0.02))
-        xs = np.linspace(x0, x1, steps)
-        ys = np.linspace(y0, y1, steps)
-        return all(bool(np.all(o.distance_to(xs, ys) > self.person.radius_m)) for o in self._obstacles)
+        """Whether the straight walk to (x1, y1) keeps the person's radius off the obstacles
+        (``models.scenario.segment_blocker``, in the variant this class always used)."""
+        return segment_blocker(self._obstacles, (x0, y0), (x1, y1), self.person.radius_m, end_sample=False,
+                               interpolation="linspace", touching_blocks=True) is None
 
     def _draw_target(self) -> tuple[float, float] | None:
         xmin, ymin, xmax, ymax = self.person.path.region

@@ -2,7 +2,9 @@
 
 Cells are ``(row, col)`` of an occupancy grid (``models.grid.OccupancyGrid`` or anything
 with ``occupied`` [rows, cols] and ``cell_m``). Moves are 4- or 8-connected; a diagonal
-move may not cut a blocked corner (the same rule as the distance fields and the envs).
+move may not cut a blocked corner: the move rule of ``models.grid_moves``, the same as the
+distance fields' and the envs'. The planners enumerate moves in N, E, S, W[, NE, SE, SW,
+NW] order (``COMPASS_4`` and ``AXES_THEN_DIAGONALS_8``), which decides their ties.
 
 ``expanded`` is the paper's "search space": the number of cells a graph search took
 off its frontier (DFS: cells visited), or the number of tree nodes a sampling planner
@@ -16,11 +18,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from models import grid_moves
 from models.errors import NoPathError
+from models.grid_moves import manhattan_cells as manhattan  # noqa: F401  (the planners' heuristics, re-exported)
+from models.grid_moves import octile_cells as octile  # noqa: F401
 
 Cell = tuple[int, int]
-MOVES_4 = [(1, 0), (0, 1), (-1, 0), (0, -1)]  # N, E, S, W (row grows north)
-MOVES_8 = MOVES_4 + [(1, 1), (-1, 1), (-1, -1), (1, -1)]
 
 
 @dataclass(frozen=True)
@@ -35,23 +38,12 @@ class PlanResult:
         return len(self.cells) - 1
 
 
-def free(occ: np.ndarray, cell: Cell) -> bool:
-    r, c = cell
-    return 0 <= r < occ.shape[0] and 0 <= c < occ.shape[1] and not occ[r, c]
+free = grid_moves.is_free
 
 
 def neighbours(occ: np.ndarray, cell: Cell, connectivity: int) -> list[tuple[Cell, float]]:
     """Free neighbours with their step cost in cells (1 or sqrt 2), no corner cutting."""
-    out = []
-    r, c = cell
-    for dr, dc in MOVES_8 if connectivity == 8 else MOVES_4:
-        n = (r + dr, c + dc)
-        if not free(occ, n):
-            continue
-        if dr and dc and not (free(occ, (r + dr, c)) and free(occ, (r, c + dc))):
-            continue
-        out.append((n, math.sqrt(2.0) if dr and dc else 1.0))
-    return out
+    return grid_moves.moves(occ, cell, grid_moves.AXES_THEN_DIAGONALS_8 if connectivity == 8 else grid_moves.COMPASS_4)
 
 
 def check_endpoints(occ: np.ndarray, start: Cell, goal: Cell, cell_m: float) -> None:
@@ -81,12 +73,3 @@ def backtrack(parent: dict[Cell, Cell | None], goal: Cell) -> list[Cell]:
 
 def result(name: str, cells: list[Cell], cell_m: float, expanded: int) -> PlanResult:
     return PlanResult(name, cells, path_length_cells(cells) * cell_m, expanded)
-
-
-def octile(a: Cell, b: Cell) -> float:
-    dr, dc = abs(a[0] - b[0]), abs(a[1] - b[1])
-    return max(dr, dc) + (math.sqrt(2.0) - 1.0) * min(dr, dc)
-
-
-def manhattan(a: Cell, b: Cell) -> float:
-    return float(abs(a[0] - b[0]) + abs(a[1] - b[1]))

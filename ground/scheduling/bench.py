@@ -13,7 +13,8 @@ Figures (a flat dict, written as JSON by the CLI): ``hv_median.<family>.<algorit
 ``mopfoa_hv_minus_nsga2.<family>`` (and ``mopfoa_elitist_...``), ``mopfoa_time_s_50x5``
 (median over 5 seeded 50-task, 5-robot instances of one MOPFOA run at the default
 budget, building the instance's distance matrix excluded; ``..._max`` the slowest) and
-``instance_build_s_50x5`` (that matrix).
+``instance_build_s_50x5`` (that matrix). Samples are instances: one per seed per family,
+five for the 50 x 5 timings.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import time
 
 import numpy as np
 
+from ground.bench_result import BenchResult
 from ground.scheduling.algorithms import ALGORITHMS, DEFAULT_BUDGET, DEFAULT_POPULATION
 from ground.scheduling.indicators import feasible_front, igd_plus, normalised_hypervolume, reference_front
 from ground.scheduling.instance import generate_instance
@@ -58,7 +60,10 @@ def _iqr(values) -> float:
     return 0.0 if q75 == q25 else float(q75 - q25)
 
 
-def time_mopfoa_50x5(budget: int, instances: int = 5) -> tuple[float, float, float]:
+TIMING_INSTANCES = 5  # seeded 50 x 5 instances MOPFOA is timed on
+
+
+def time_mopfoa_50x5(budget: int, instances: int = TIMING_INSTANCES) -> tuple[float, float, float]:
     """MOPFOA at ``budget`` on 50 tasks x 5 robots, one run on each of ``instances`` seeded
     instances: (median seconds, slowest seconds, median seconds to build an instance)."""
     times, builds = [], []
@@ -71,7 +76,7 @@ def time_mopfoa_50x5(budget: int, instances: int = 5) -> tuple[float, float, flo
     return float(np.median(times)), float(np.max(times)), float(np.median(builds))
 
 
-def run(quick: bool) -> dict[str, float]:
+def run(quick: bool) -> BenchResult:
     from ground.scheduling.baselines import reference_directions
 
     reference_directions(4, DEFAULT_POPULATION)  # MOEA/D's directions, computed once, outside the timings
@@ -104,11 +109,13 @@ def run(quick: bool) -> dict[str, float]:
             gap = figures[f"hv_median.{family}.{name}"] - figures[f"hv_median.{family}.nsga2"]
             figures[f"{name.replace('-', '_')}_hv_minus_nsga2.{family}"] = gap
             print(f"  {name} - nsga2 median HV: {gap:+.3f}")
+    samples = {name: seeds for name in figures if "." in name}  # per family and algorithm: one instance per seed
     mopfoa_s, slowest_s, build_s = time_mopfoa_50x5(DEFAULT_BUDGET)
     figures["mopfoa_time_s_50x5"] = mopfoa_s
     figures["mopfoa_time_s_50x5_max"] = slowest_s
     figures["instance_build_s_50x5"] = build_s
+    samples.update(dict.fromkeys(("mopfoa_time_s_50x5", "mopfoa_time_s_50x5_max", "instance_build_s_50x5"), TIMING_INSTANCES))
     print(f"\nMOPFOA on 50 tasks x 5 robots at the default budget ({DEFAULT_BUDGET} evaluations), 5 instances: "
           f"median {mopfoa_s:.2f} s, slowest {slowest_s:.2f} s (goal <= 2 s); building an instance's distance "
           f"matrix: {build_s:.2f} s")
-    return figures
+    return BenchResult(figures, samples)

@@ -27,16 +27,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from models.scenario import Scenario, Task, load_scenario
-
 from ground.scheduling.energy import EnergyModel
 from ground.scheduling.errors import SchedulingError, UnreachableError
+from models import grid_moves
+from models.scenario import Scenario, Task, load_scenario
 
 RELEASE_S = 1.0  # [s] to open the gripper and back off in a drop zone (assumed)
-
-# 8-neighbour moves as (d_row, d_col, cost in cells), as in models.grid
-_MOVES = [(-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0),
-          (-1, -1, math.sqrt(2)), (-1, 1, math.sqrt(2)), (1, -1, math.sqrt(2)), (1, 1, math.sqrt(2))]
 
 
 @dataclass(frozen=True, eq=False)
@@ -138,7 +134,6 @@ def _distances_and_headings(scenario: Scenario, node_xy: np.ndarray) -> tuple[np
     N = len(node_xy)
     distance = np.full((N, N), np.inf)
     heading = np.full((N, N), np.nan)
-    free = ~grid.occupied
     fields_by_cell: dict[tuple[int, int], np.ndarray] = {}
     for j in range(N):
         key = (int(cells[j, 0]), int(cells[j, 1]))
@@ -146,18 +141,14 @@ def _distances_and_headings(scenario: Scenario, node_xy: np.ndarray) -> tuple[np
             fields_by_cell[key] = grid.distance_field(tuple(node_xy[j]))
         field = fields_by_cell[key]
         distance[:, j] = field[cells[:, 0], cells[:, 1]]
-        # steepest descent of the field at every node's cell, no corner cutting
+        # steepest descent of the field at every node's cell, by the move rule (models.grid_moves)
         best = np.full(N, np.inf)
         best_angle = np.full(N, np.nan)
-        for dr, dc, cost in _MOVES:
-            r2, c2 = cells[:, 0] + dr, cells[:, 1] + dc
-            inside = (r2 >= 0) & (r2 < rows) & (c2 >= 0) & (c2 < cols)
-            r2c, c2c = np.clip(r2, 0, rows - 1), np.clip(c2, 0, cols - 1)
-            ok = inside & free[r2c, c2c]
-            if dr and dc:
-                ra = np.clip(cells[:, 0] + dr, 0, rows - 1)
-                cb = np.clip(cells[:, 1] + dc, 0, cols - 1)
-                ok &= free[ra, cells[:, 1]] & free[cells[:, 0], cb]
+        for dr, dc in grid_moves.SCAN_8:
+            r2c = np.clip(cells[:, 0] + dr, 0, rows - 1)
+            c2c = np.clip(cells[:, 1] + dc, 0, cols - 1)
+            ok = grid_moves.moves_allowed(grid.occupied, cells, (dr, dc))
+            cost = grid_moves.step_cost_cells((dr, dc))
             value = np.where(ok, field[r2c, c2c] + cost * grid.cell_m, np.inf)
             better = value < best
             best = np.where(better, value, best)

@@ -204,14 +204,21 @@ def test_a_retransmitted_command_runs_once(fleet):
 
 def test_message_intervals_and_one_shot_requests(fleet):
     ground, start = fleet
-    start(1)
+    agent = start(1)
     ground.wait_for_robots([1], 5)
     received = []
     ground.on_event = lambda r, t: None
     ground.set_message_interval(1, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20.0)
+    sent = []  # the robot clock (s) of every position sent from now on
+    agent.vehicle.log_hook = lambda direction, message: sent.append(agent.vehicle.state.time_boot_ms / 1000.0) \
+        if direction == "tx" and message.get_type() == "LOCAL_POSITION_NED" else None
     before = ground.status(1).messages
-    time.sleep(1.0)
-    assert ground.status(1).messages - before > 20  # 20 Hz positions plus the other streams
+    deadline = time.monotonic() + 10.0  # about 1 s at 20 Hz; the deadline is generous for a loaded machine
+    while len(sent) < 21 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert len(sent) >= 21 and ground.status(1).messages - before > 20
+    # at the asked 20 Hz, not the default 4 Hz: the median gap holds under load, when single ticks come late
+    assert float(np.median(np.diff(sent))) < 0.15, np.diff(sent)
     ground.command(1, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
     with pytest.raises(CommandFailed):
         ground.command(1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_RAW_IMU, 1e5)
@@ -258,10 +265,14 @@ def test_a_message_sent_only_when_asked_can_be_streamed_at_a_requested_interval(
     ground.wait_for_robots([1], 5)
     sent = []
     agent.vehicle.log_hook = lambda direction, message: sent.append((time.monotonic(), message.get_type()))
+    assert not any(kind == "HOME_POSITION" for _, kind in sent)
     ground.set_message_interval(1, mavlink.MAVLINK_MSG_ID_HOME_POSITION, 10.0)
-    time.sleep(1.0)
+    deadline = time.monotonic() + 10.0  # at 10 Hz six take 0.5 s; the deadline is generous for a loaded machine
+    while sum(1 for _, kind in sent if kind == "HOME_POSITION") < 6 and time.monotonic() < deadline:
+        time.sleep(0.05)
     homes = [t for t, kind in sent if kind == "HOME_POSITION"]
-    assert len(homes) >= 6, f"{len(homes)} HOME_POSITION in 1 s at 10 Hz"
+    assert len(homes) >= 6, f"{len(homes)} HOME_POSITION in 10 s at 10 Hz"
+    assert homes[5] - homes[0] >= 5 * 0.1 * 0.8, "faster than the interval asked for"  # a late tick never speeds it up
     ground.set_message_interval(1, mavlink.MAVLINK_MSG_ID_HOME_POSITION, 0)  # off again
     time.sleep(0.3)
     count = sum(1 for _, kind in sent if kind == "HOME_POSITION")

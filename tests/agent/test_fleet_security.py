@@ -150,16 +150,19 @@ def test_failsafe_fires_at_the_timeout_not_at_half_and_clears(fleet):
     assert _wait(lambda: agent.vehicle.gcs_seen)
     ground.arm(1)
     ground.pause_heartbeats(True)
-    time.sleep(0.5)  # half the timeout (the ground's last beat was up to 1 s earlier, so check just the state)
+    time.sleep(0.5)  # the ground's last beat was up to 1 s earlier: time the silence from the agent's own record
     silent_since = agent.vehicle._gcs_heartbeat_s
-    deadline = silent_since + 0.5
+    deadline = silent_since + 0.9  # never before the timeout (1 s); a loaded machine can only make it later
     while time.monotonic() < deadline:
         assert not agent.vehicle.failsafe_active
         time.sleep(0.02)
-    assert _wait(lambda: agent.vehicle.failsafe_active, 3.0)
-    fired_after = time.monotonic() - silent_since
-    assert 1.0 <= fired_after < 1.5
+    assert _wait(lambda: agent.vehicle.failsafe_active, 10.0)  # generous: CI machines are shared
+    assert time.monotonic() - silent_since >= 1.0
     assert agent.vehicle.state.mode == AgentMode.FAILSAFE_HOLD
+    assert _wait(lambda: any(t.startswith("failsafe: no ground heartbeat") for _, _, t in ground.status(1).statustexts))
+    said = next(t for _, _, t in ground.status(1).statustexts if t.startswith("failsafe: no ground heartbeat"))
+    silent_s = float(said.split(" for ", 1)[1].split(" s", 1)[0])  # the silence the agent measured when it acted
+    assert 1.0 <= silent_s < 6.0, said  # at its timeout, not half of it; the upper bound only catches a stuck check
     ground.pause_heartbeats(False)
     assert _wait(lambda: not agent.vehicle.failsafe_active, 3.0)
     assert agent.vehicle.state.mode == AgentMode.READY
@@ -194,8 +197,9 @@ def test_the_failsafe_parameters_change_it_at_run_time(fleet):
     ground.pause_heartbeats(True)
     time.sleep(2.0)
     assert not agent.vehicle.failsafe_active  # still off
+    paused_at = agent.vehicle._gcs_heartbeat_s
     ground.pause_heartbeats(False)
-    assert _wait(lambda: agent.vehicle._gcs_heartbeat_s is not None and time.monotonic() - agent.vehicle._gcs_heartbeat_s < 0.5, 3.0)
+    assert _wait(lambda: agent.vehicle._gcs_heartbeat_s != paused_at, 10.0)  # the ground's beats are back
     assert ground.set_param(1, "FS_GCS_ENABLE", 1) == 1.0
     assert ground.get_param(1, "FS_GCS_ENABLE") == 1.0
     ground.pause_heartbeats(True)

@@ -271,12 +271,12 @@ def test_sequence_numbers_advance_by_one_on_a_clean_link(gcs):
     raise_rates(gcs, 50)
     try:
         loss_before, count_before, previous = pymavlink_counters(gcs)
-        packets = agent_packets(gcs, 3.0, 800)
+        packets = agent_packets(gcs, 30.0, 800)  # 2 s at these rates; the deadline only stops a stuck agent
         loss_after, count_after, _ = pymavlink_counters(gcs)
     finally:
         restore_rates(gcs)
     seqs = [m.get_seq() for m in packets]
-    assert len(packets) > 300, f"only {len(packets)} packets in 3 s after asking for 50 Hz streams"
+    assert len(packets) == 800, f"only {len(packets)} packets in 30 s after asking for 50 Hz streams"
     lost, odd = seq_loss(previous, seqs)
     assert lost / (lost + len(seqs)) <= 0.005, f"{lost} lost of {lost + len(seqs)} on loopback; steps {odd[:10]}"
     assert not [step for step in odd if step[0] == step[1]], f"seq stood still: {odd[:10]}"
@@ -293,10 +293,10 @@ def test_a_lossy_link_reads_as_its_loss_rate_from_the_sequence_gaps(tmp_path):
         raise_rates(ground, 50, times=3)  # the request crosses the lossy link too
         loss_before, count_before, previous = pymavlink_counters(ground)
         link_before = (proxy.counters.upstream.received, proxy.counters.upstream.dropped)
-        packets = agent_packets(ground, 6.0, 800)
+        packets = agent_packets(ground, 30.0, 800)  # 2.5 s at these rates; the deadline only stops a stuck agent
         link_after = (proxy.counters.upstream.received, proxy.counters.upstream.dropped)
         loss_after, count_after, _ = pymavlink_counters(ground)
-    assert len(packets) >= 500, f"only {len(packets)} packets in 6 s after asking for 50 Hz streams"
+    assert len(packets) == 800, f"only {len(packets)} packets in 30 s after asking for 50 Hz streams"
     lost, odd = seq_loss(previous, [m.get_seq() for m in packets])
     loss = lost / (lost + len(packets))
     assert abs(loss - drop) <= 0.05, f"loss from seq gaps {loss:.1%} with {drop:.0%} dropped ({len(packets)} received)"

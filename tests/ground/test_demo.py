@@ -57,7 +57,7 @@ def test_a_short_demo_completes_every_task_and_its_summary_agrees_with_the_twin(
     summary = json.loads((out / "summary.json").read_text())
     for key in ("tasks_completed", "tasks_total", "success_rate", "path_length_m", "energy_j", "idle_time_s",
                 "collisions_static", "collisions_robot", "collisions_person", "battery_depletions", "sim_time_s",
-                "wall_time_s", "rtf"):
+                "wall_time_s", "rtf", "twin_wall_time_s"):
         assert key in summary, key
     assert summary["tasks_completed"] == summary["tasks_total"] == 3 and summary["success_rate"] == 1.0
     assert summary["battery_depletions"] == 0 and summary["collisions_static"] == 0
@@ -70,7 +70,8 @@ def test_a_short_demo_completes_every_task_and_its_summary_agrees_with_the_twin(
     assert math.isclose(truth["path_m"], summary["path_length_m"], rel_tol=0.02, abs_tol=0.05)
     assert math.isclose(truth["energy_j"], summary["energy_j"], rel_tol=0.02, abs_tol=1.0)
     assert abs(truth["end_s"] - summary["sim_time_s"]) < 1.0
-    assert math.isclose(summary["rtf"], summary["sim_time_s"] / summary["wall_time_s"], rel_tol=0.5)
+    assert math.isclose(summary["rtf"], summary["sim_time_s"] / summary["wall_time_s"], rel_tol=1e-3, abs_tol=1e-3)
+    assert summary["reported"]["missions_finished"] is True and "missions_finished" not in summary
     for png in ("paths.png", "soc.png", "front.png"):
         assert (out / png).stat().st_size > 10_000, png
     for rid in (1, 2):  # every agent finished its MCAP log (SIGTERM at the end)

@@ -4,9 +4,14 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
-from ground.federated import DQNClient, FedConfig, fedavg, get_parameters, run
+import ground.federated
+from ground.federated import DQNClient, FedConfig, fedavg, get_parameters, initial_parameters, run
+from ground.train_dqn import evaluate
 from models.errors import ConfigError
+from models.networks import build_network
+from twin.gridenv import make_paper2_eval
 
 
 def test_fedavg_is_the_sample_weighted_average():
@@ -35,13 +40,35 @@ def test_clients_keep_private_state_and_only_parameters_leave(tmp_path):
     assert samples == len(west.buffer) > 0 and west.episodes == 2 and len(east.buffer) == 0
 
 
-def test_tiny_federated_run_end_to_end(tmp_path):
+def test_tiny_federated_run_end_to_end(tmp_path, monkeypatch):
+    averaged = []  # every FedAvg call of the run: (client results, global result)
+
+    def spy(results):
+        out = fedavg(results)
+        averaged.append((results, out))
+        return out
+
+    monkeypatch.setattr(ground.federated, "fedavg", spy)
     summary = run(_tiny(tmp_path), command="python -m ground federated --rounds 2")
     run_dir = tmp_path / "fedavg-inprocess-s2"
     rounds = json.loads((run_dir / "rounds.json").read_text())
     assert len(rounds) == 2 and len(rounds[0]["clients"]) == 2
     assert (run_dir / "model.pt").exists() and (run_dir / "curves.png").exists()
-    assert 0.0 <= summary["final_eval"]["success_rate"] <= 1.0
+    # each round averages both clients, weighted by the transitions each reports having collected
+    assert len(averaged) == 2
+    for row, (results, _) in zip(rounds, averaged):
+        assert [n for _, n in results] == [c["samples"] for c in row["clients"]] and all(n > 0 for _, n in results)
+    # what is saved is the last round's average, and training moved it away from the initial model
+    last = np.concatenate([p.ravel() for p in averaged[-1][1]])
+    np.testing.assert_array_equal(np.load(run_dir / "global_params.npy"), last)
+    assert not np.allclose(last, np.concatenate([p.ravel() for p in initial_parameters(_tiny(tmp_path))]))
+    saved = torch.load(run_dir / "model.pt", weights_only=False)
+    np.testing.assert_array_equal(np.concatenate([v.numpy().ravel() for v in saved["state_dict"].values()]), last)
+    # ... and it is the model that was tested: reloaded, it gives the reported test rollouts from every start
+    net = build_network(saved["architecture"])
+    net.load_state_dict(saved["state_dict"])
+    again = evaluate(lambda x: net(torch.as_tensor(x, dtype=torch.float32)).detach().numpy(), make_paper2_eval(), 0)
+    assert again == {k: summary["final_eval"][k] for k in again}
     again = run(_tiny(tmp_path / "again"))
     np.testing.assert_array_equal(np.load(run_dir / "global_params.npy"),
                                   np.load(tmp_path / "again" / "fedavg-inprocess-s2" / "global_params.npy"))

@@ -1,5 +1,6 @@
 """MADDPG and independent DDPG: what the critics see, Polyak targets, eq. 18's target, tiny end-to-end runs."""
 
+import csv
 import json
 import os
 import subprocess
@@ -12,7 +13,7 @@ import torch
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from ground.train_maddpg import Config, JointSpaces, Learner, train
+from ground.train_maddpg import Config, JointSpaces, Learner, _make_env, evaluate, train
 from models.coop_observation import COOP_V1
 from models.errors import ConfigError
 from twin.multirobot_env import MultiRobotEnv
@@ -92,16 +93,32 @@ def test_shared_and_per_agent_actors():
 
 @pytest.mark.parametrize("algo", ["maddpg", "ddpg"])
 def test_tiny_training_runs_end_to_end(tmp_path, algo):
-    summary = train(Config(algo=algo, total_timesteps=400, learning_starts=150, batch_size=32, eval_every=200,
-                           eval_episodes=2, hidden="16,16", env_kwargs='{"n_robots": 2, "layout": "mixed", "max_steps": 40}',
-                           out_dir=str(tmp_path), progress=False), command="test")
+    config = Config(algo=algo, total_timesteps=400, learning_starts=150, batch_size=32, eval_every=200,
+                    eval_episodes=2, hidden="16,16", env_kwargs='{"n_robots": 2, "layout": "mixed", "max_steps": 40}',
+                    out_dir=str(tmp_path), progress=False)
+    summary = train(config, command="test")
     run = tmp_path / f"{algo}_seed1"
     for name in ("config.json", "episodes.csv", "evals.csv", "summary.json", "curves.png", "model.pt", "final.pt", "reference_obs.npy"):
         assert (run / name).stat().st_size > 0, name
     assert summary["critic_input_size"] == (2 * (COOP_V1.size + 2) if algo == "maddpg" else COOP_V1.size + 2)
-    assert 0.0 <= summary["final_eval"]["reach_rate"] <= 1.0 and summary["episodes"] >= 400 // 40
     checkpoint = torch.load(run / "model.pt", weights_only=False)
     assert checkpoint["obs_spec"]["hash"] == COOP_V1.hash and checkpoint["algo"] == algo
+    # the metrics files hold the run: a row per episode (at most 40 steps each), an evaluation every 200 steps
+    # with the losses of the updates since step 150
+    with (run / "episodes.csv").open() as f:
+        assert len(list(csv.DictReader(f))) == summary["episodes"] >= 400 // 40
+    with (run / "evals.csv").open() as f:
+        evals = list(csv.DictReader(f))
+    assert [int(row["step"]) for row in evals] == [200, 400]
+    assert all(np.isfinite(float(row["critic_loss"])) and np.isfinite(float(row["actor_loss"])) for row in evals)
+    # final.pt's actor is the one evaluated last: reloaded, it gives the same evaluation on the same episodes
+    assert summary["final_eval"]["step"] == 400
+    final = torch.load(run / "final.pt", weights_only=False)
+    eval_env = _make_env(config, json.loads(config.env_kwargs), config.eval_seed)
+    learner = Learner(config, JointSpaces(eval_env))
+    learner.actor.load_state_dict(final["state_dict"])
+    again = evaluate(eval_env, JointSpaces(eval_env), learner.act, config.eval_episodes, config.eval_seed)
+    assert again == pytest.approx({k: summary["final_eval"][k] for k in again}, nan_ok=True)
 
 
 class UnequalEnv(ParallelEnv):
@@ -144,12 +161,20 @@ def make_unequal(seed=None):
     return UnequalEnv(seed)
 
 
-def test_any_parallel_env_with_box_spaces_trains(tmp_path):
-    summary = train(Config(env=f"{__name__}:make_unequal", env_kwargs="{}",
-                           total_timesteps=300, learning_starts=100, batch_size=32, eval_every=0, eval_episodes=2,
-                           hidden="16,16", out_dir=str(tmp_path), progress=False))
-    assert summary["n_agents"] == 2 and summary["critic_input_size"] == 2 * (5 + 2)  # padded to the largest spaces
-    assert np.isfinite(summary["final_eval"]["mean_return"])
+@pytest.mark.parametrize("algo", ["maddpg", "ddpg"])
+def test_any_parallel_env_with_box_spaces_trains_and_learns_it(tmp_path, algo):
+    """The toy env's best actions are constant (a = 0.5, b = (3, 3)): an untrained actor (outputs near the middle
+    of each range) returns about -12.5 per episode, the optimum 0. With these settings training seeds 1-10 of
+    both algorithms ended between -2.1 and -0.2 (measured); a broken actor or critic step stays near -12."""
+    config = Config(algo=algo, env=f"{__name__}:make_unequal", env_kwargs="{}", total_timesteps=1500,
+                    learning_starts=100, batch_size=32, eval_every=0, eval_episodes=2, hidden="16,16",
+                    actor_lr=3e-3, critic_lr=3e-3, tau=0.05, out_dir=str(tmp_path), progress=False)
+    torch.manual_seed(config.seed)  # the trainer's first networks, before any update
+    untrained = Learner(config, JointSpaces(UnequalEnv()))
+    before = evaluate(UnequalEnv(), JointSpaces(UnequalEnv()), untrained.act, 2, config.eval_seed)["mean_return"]
+    summary = train(config)
+    assert summary["n_agents"] == 2 and summary["critic_input_size"] == (2 * (5 + 2) if algo == "maddpg" else 5 + 2)
+    assert before < -8.0 < -4.0 < summary["final_eval"]["mean_return"]
 
 
 def test_bad_algo_and_env_raise():

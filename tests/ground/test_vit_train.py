@@ -1,15 +1,16 @@
 """The detector trainer: ViT structure, F1, augmentation labels, tiny end-to-end runs of ViT and CNN."""
 
+import csv
 import json
 
 import numpy as np
 import pytest
 import torch
 
-from ground.train_vit import Config, augment_batch, f1_scores, load_split, train
+from ground.train_vit import Config, augment_batch, build_model, f1_scores, load_split, metrics_of, predict_torch, train
 from models.errors import ConfigError
 from models.networks_vision import TinyCNN, ViTDetector
-from models.onnx_detector import CAMERA_RGB_V1
+from models.onnx_detector import CAMERA_RGB_V1, preprocess
 from twin.vit_dataset import write_dataset
 
 
@@ -52,18 +53,46 @@ def test_mirror_augmentation_swaps_left_and_right_labels():
     assert torch.all(xa[flipped][:, :, -10:].sum((1, 2, 3)) > 0) and torch.all(xa[flipped][:, :, :10].sum((1, 2, 3)) == 0)
 
 
+def _loss(net, split: dict, distance_weight: float) -> float:
+    """The trainer's loss (sector BCE + weight x distance-bin CE) over a whole split, without augmentation."""
+    functional = torch.nn.functional
+    net.eval()
+    with torch.no_grad():
+        sectors, distance = net(torch.as_tensor(preprocess(split["images"])))
+        bce = functional.binary_cross_entropy_with_logits(sectors, torch.as_tensor(split["sectors"], dtype=torch.float32))
+        ce = functional.cross_entropy(distance, torch.as_tensor(split["distance_bin"], dtype=torch.long))
+        return float(bce + distance_weight * ce)
+
+
 @pytest.mark.parametrize("model", ["vit", "cnn"])
 def test_tiny_training_runs_end_to_end(dataset, tmp_path, model):
-    summary = train(Config(model=model, data_dir=str(dataset), epochs=2, batch_size=16, vit_dim=16, vit_depth=1, vit_heads=2,
-                           vit_mlp_dim=32, out_dir=str(tmp_path), progress=False), command="test")
+    config = Config(model=model, data_dir=str(dataset), epochs=2, batch_size=16, vit_dim=16, vit_depth=1, vit_heads=2,
+                    vit_mlp_dim=32, out_dir=str(tmp_path), progress=False)
+    torch.manual_seed(config.seed)
+    untrained = build_model(config)  # the trainer's network before its first step
+    summary = train(config, command="test")
     run = tmp_path / f"{model}_seed1"
     for name in ("config.json", "epochs.csv", "summary.json", "curves.png", "confusion.png", "model.pt", "reference_frames.npy"):
         assert (run / name).stat().st_size > 0, name
     test = json.loads((run / "summary.json").read_text())["test"]
-    assert test["frames"] == 10 and 0.0 <= test["sector_macro_f1"] <= 1.0
-    assert summary["best_val"]["epoch"] in (1, 2)
+    assert test["frames"] == 10
+    with (run / "epochs.csv").open() as f:
+        epochs = list(csv.DictReader(f))
+    assert [int(row["epoch"]) for row in epochs] == [1, 2]
+    val_f1 = [float(row["val_sector_macro_f1"]) for row in epochs]
+    assert summary["best_val"]["epoch"] == 1 + val_f1.index(max(val_f1))  # model.pt is the best validation epoch
     checkpoint = torch.load(run / "model.pt", weights_only=False)
-    assert checkpoint["input_spec"]["hash"] == CAMERA_RGB_V1.hash and "test" in checkpoint["metrics"]
+    assert checkpoint["input_spec"]["hash"] == CAMERA_RGB_V1.hash and checkpoint["metrics"]["test"] == test
+    # the checkpoint is the network that was tested: reloaded, it scores the test split the same
+    net = build_model(config)
+    net.load_state_dict(checkpoint["state_dict"])
+    test_set = load_split(dataset, "test")
+    assert metrics_of(*predict_torch(net, test_set["images"]), test_set["sectors"], test_set["distance_bin"]) == pytest.approx(test)
+    # four optimiser steps lower the loss on the frames they saw (measured for seeds 1-3: ViT by 13-20 %,
+    # the CNN, slower to start, by 0.4-2.4 %); a broken step or a label mix-up does not
+    train_set = load_split(dataset, "train")
+    before, after = _loss(untrained, train_set, config.distance_weight), _loss(net, train_set, config.distance_weight)
+    assert after < (0.9 if model == "vit" else 1.0) * before, (before, after)
 
 
 def test_cnn_baseline_is_small():
