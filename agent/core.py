@@ -427,7 +427,7 @@ class AgentCore:
                     self._event(f"camera: obstacle {', '.join(f'({d.x_m:.2f}, {d.y_m:.2f})' for d in seen)}")
         if found:
             self.counters.detections += len(found)
-        for nid, (nx, ny) in self._neighbours.items():
+        for nx, ny in self._neighbours.values():
             if math.dist((nx, ny), (x, y)) < NEIGHBOUR_RADIUS_M:
                 self.memory.sense_neighbour(nx, ny, self.now_s)
         t_log = time.perf_counter()

@@ -92,7 +92,7 @@ class ObstacleMemory:
     def sense_ir(self, x_m: float, y_m: float, yaw_rad: float, ir_m, now_s: float) -> list[Detection]:
         """Add this tick's IR hits; return the new detections (not static map)."""
         found = []
-        for index, (angle, distance) in enumerate(zip(EPUCK.ir_angles_rad, ir_m)):
+        for angle, distance in zip(EPUCK.ir_angles_rad, ir_m):
             if not math.isfinite(distance):
                 continue
             reach = EPUCK.body_radius_m + distance

@@ -194,6 +194,7 @@ def _in_process_run(fault: str, seed: int, out: Path, robots: int, tasks: int | 
             link.wait_for_robots(robot_ids, timeout_s=60)
             supervisor = FleetSupervisor(link, plan_file, say=lines.append)
             injected_s = None
+            victim = robot_ids[1] if len(robot_ids) > 1 else robot_ids[0]  # whose agent agent_kill kills
             restarted_seen = False  # the restarted agent's own (disarmed) heartbeat was heard
             deadline = time.monotonic() + RUN_WALL_LIMIT_S
             ok = False
@@ -212,7 +213,6 @@ def _in_process_run(fault: str, seed: int, out: Path, robots: int, tasks: int | 
                 if injected_s is None and fault in ("agent_kill", "twin_kill") and passed * 3 >= total_items:
                     injected_s = time.monotonic()
                     if fault == "agent_kill":
-                        victim = robot_ids[1] if len(robot_ids) > 1 else robot_ids[0]
                         procs.kill_agent(victim)
                         time.sleep(1.0)
                         procs.start_agent(victim)

@@ -224,8 +224,8 @@ def approach_runs(detector, runs: int) -> dict[str, float]:
         if ir_gap is not None:
             ir_gaps.append(ir_gap)
         rows.append([k, target.kind, camera_gap if camera_gap is not None else "missed", ir_gap if ir_gap is not None else "missed"])
-    _print_table(f"(b) approach runs: gap [m] between rim and obstacle at first detection (ViT: centre sector for 4 "
-                 f"steps in a row; IR: any range)", ["run", "shape", "vit_gap_m", "ir_gap_m"], rows)
+    _print_table("(b) approach runs: gap [m] between rim and obstacle at first detection (ViT: centre sector for 4 "
+                 "steps in a row; IR: any range)", ["run", "shape", "vit_gap_m", "ir_gap_m"], rows)
     vit_med = median(camera_gaps) if camera_gaps else float("nan")
     ir_med = median(ir_gaps) if ir_gaps else float("nan")
     print(f"  median ViT {vit_med:.3f} m, IR {ir_med:.3f} m, ViT missed {missed} of {runs}")

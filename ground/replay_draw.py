@@ -129,7 +129,7 @@ def plot(tracks: Tracks, scenario: "Scenario | None", out: Path, title: str) -> 
     dets = unique_detections(tracks)
     if dets:
         ax_map.plot([d[1] for d in dets], [d[2] for d in dets], "x", ms=4, color="crimson", label="detections")
-    for t, kind, robot_id, detail in tracks.events:
+    for t, kind, robot_id, _detail in tracks.events:
         if kind == "collision":
             match = [tr for lb, tr in tracks.poses.items() if lb == f"robot {robot_id}"]
             if match:
@@ -271,7 +271,7 @@ def video(tracks: Tracks, scenario: "Scenario | None", out: Path, fps: float, sp
     try:
         for k in tqdm(range(n_frames), desc=f"render {out.name}", unit="frame", disable=not progress, file=sys.stderr):
             t = tracks.start_s + min(k * speed / fps, duration_s)
-            for label, (tr, trail, body, heading, radius) in artists.items():
+            for tr, trail, body, heading, radius in artists.values():
                 i = _at(tr, t)
                 if i is None:
                     body.set_center((np.nan, np.nan))

@@ -214,7 +214,7 @@ def read_recording(path: str | Path) -> Recording:
                 else:
                     handle(record)
                 rec.good_bytes = stream.tell()
-        except InvalidMagic as error:
+        except InvalidMagic:
             if rec.good_bytes == 0:
                 raise ReplayError(path, "not an MCAP file: it does not start with the MCAP magic bytes") from None
             if not rec.complete:

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import codecs
 import contextlib
-import hashlib
 import math
 import os
 import re

@@ -64,7 +64,6 @@ from models.observation import (
     build_egocentric,
     build_paper2,
     cost_to_go_m,
-    egocentric_spec,
     move_deltas,
     paper2_spec,
 )

@@ -46,7 +46,7 @@ from models.errors import ScenarioError
 from models.scenario import Scenario, load_document
 
 # the label definitions live with the runtime that reads the detector's outputs
-from models.onnx_detector import DETECTION_RANGE_M, DISTANCE_BIN_EDGES_M, DISTANCE_BIN_NAMES, SECTOR_NAMES  # noqa: E402
+from models.onnx_detector import DETECTION_RANGE_M, DISTANCE_BIN_EDGES_M, DISTANCE_BIN_NAMES  # noqa: E402
 
 HALF_FOV_RAD = EPUCK.camera_fov_rad / 2.0
 SECTOR_EDGES_RAD = (HALF_FOV_RAD, HALF_FOV_RAD / 3.0, -HALF_FOV_RAD / 3.0, -HALF_FOV_RAD)  # left..right

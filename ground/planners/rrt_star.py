@@ -7,7 +7,6 @@ the cheapest path to the goal found; ``NoPathError`` if none was.
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 

@@ -68,7 +68,7 @@ print("mission uploaded", flush=True)
 
 for command, params in [(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, [1, 0]), (mavutil.mavlink.MAV_CMD_MISSION_START, [0, 0])]:
     conn.mav.command_long_send(target, 1, command, 0, *(params + [0] * (7 - len(params))))
-    ack = wait("COMMAND_ACK", condition=lambda m: m.command == command)
+    ack = wait("COMMAND_ACK", condition=lambda m, command=command: m.command == command)
     assert ack.result == mavutil.mavlink.MAV_RESULT_ACCEPTED, ack
 print("armed and started", flush=True)
 
@@ -79,7 +79,7 @@ assert count == len(points) + 1, count
 items = []
 for seq in range(count):
     conn.mav.mission_request_int_send(target, 1, seq)
-    items.append(wait("MISSION_ITEM_INT", condition=lambda m: m.seq == seq))
+    items.append(wait("MISSION_ITEM_INT", condition=lambda m, seq=seq: m.seq == seq))
 conn.mav.mission_ack_send(target, 1, 0)
 home = items.pop(0)
 assert home.frame == mavutil.mavlink.MAV_FRAME_GLOBAL and abs(home.x) > 0, home  # the robot's home, on the map

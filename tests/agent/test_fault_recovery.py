@@ -13,7 +13,6 @@ import sys
 import time
 from pathlib import Path
 
-import pytest
 
 from ground.fleet_supervisor import FleetSupervisor, PlanFile, RobotPlan
 from ground.replay_read import read_recording

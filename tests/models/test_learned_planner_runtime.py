@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from models.cards import ModelCard, sha256_file
-from models.learned_planner import LearnedPlanner, PlanningError
+from models.learned_planner import LearnedPlanner
 from models.observation import EGOCENTRIC_V1, PAPER2_V1
 from models.onnx_policy import OnnxQPolicy, shipped_model
 from models.scenario import load_scenario

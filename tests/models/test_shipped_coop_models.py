@@ -1,6 +1,5 @@
 """The shipped MADDPG actor, ViT and CNN: they load and check, their cards say how they were made, they work."""
 
-import numpy as np
 import pytest
 
 from models.coop_observation import COOP_V1

@@ -47,7 +47,7 @@ def _corridor(movers=()):
 def test_collision_goal_and_autoreset():
     env = GridVecEnv(1, "general", episodes=[_corridor()], seed=0)
     env.reset(seed=0)
-    east, north, stay = 2, 0, 8
+    east, north = 2, 0
     _, r, term, _, info = env.step([north])  # into the wall
     assert term[0] and info["collided"][0] and r[0] == pytest.approx(-1.0)
     assert "final_obs" in info and env.robot[0].tolist() == [1, 1]  # reset to the start
@@ -114,7 +114,7 @@ def test_env_and_agent_path_build_the_same_observation():
     env = make_general_vec(6, seed=8, movers=[2, 4])
     obs, _ = env.reset(seed=8)
     rng = np.random.default_rng(1)
-    for step in range(25):
+    for _step in range(25):
         for i in range(env.num_envs):
             ep = env.current[i]
             rows, cols = ep.occupied.shape
