@@ -648,19 +648,9 @@ class AgentCore:
                       + self.vehicle.neighbours[nid].vy_mps * (y - near[nid][1]) > 0}
             self._traffic = {nid for nid in self._traffic if nid in near} | coming
             if near and self._traffic:
-                left, right = self._cruise_capped(*self._actor_wheels(near, self.nav.leg.waypoints[0]))
+                left, right = self._actor_wheels(near, self.nav.leg.waypoints[0])  # its trained speeds: not CRUISE_SPEED
                 self.counters.actor_ticks += 1
         return left, right, arrived
-
-    def _cruise_capped(self, left: float, right: float) -> tuple[float, float]:
-        """Wheel speeds scaled down (turn kept) so the forward speed stays within CRUISE_SPEED: the actor was
-        trained at full speed, and the parameter is the operator's limit whoever drives."""
-        forward = abs(left + right) / 2 * EPUCK.wheel_radius_m
-        limit = self.nav.speed_frac * EPUCK.max_speed_mps
-        if forward <= limit or forward == 0:
-            return left, right
-        k = limit / forward
-        return left * k, right * k
 
     def _actor_wheels(self, near: dict[int, tuple[float, float]], waypoint: tuple[float, float]) -> tuple[float, float]:
         """The MADDPG actor's wheel command from the coop-local observation (own row first)."""
