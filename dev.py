@@ -46,7 +46,7 @@ def ensure_venv() -> None:
     pip = [str(PYTHON), "-m", "pip", "install", "--disable-pip-version-check"]
     subprocess.run(pip + ["--upgrade", "pip"], check=True, cwd=ROOT)
     subprocess.run(
-        pip + ["-c", "constraints.txt", "-e", ".[train,dev]"], check=True, cwd=ROOT
+        pip + ["-c", "constraints.txt", "-e", ".[train,dev,flower]"], check=True, cwd=ROOT
     )
     STAMP.write_text(wanted)
 
