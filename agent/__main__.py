@@ -113,11 +113,13 @@ def _probe(args, scenario) -> int:
 
 def _param_overrides(args) -> dict[str, float]:
     """The parameters the command line sets explicitly (they win over the saved ones)."""
+    from agent.vehicle import FAILSAFE_PARAM_OF_ACTION
+
     out: dict[str, float] = {}
     if args.failsafe is not None:
         out["FS_GCS_ENABLE"] = 0.0 if args.failsafe == "off" else 1.0
         if args.failsafe != "off":
-            out["FS_ACTION"] = {"continue": 0.0, "return": 1.0, "hold": 2.0}[args.failsafe]
+            out["FS_ACTION"] = float(FAILSAFE_PARAM_OF_ACTION[args.failsafe])
     if args.failsafe_timeout_s is not None:
         out["FS_TIMEOUT"] = args.failsafe_timeout_s
     if args.reserve is not None:

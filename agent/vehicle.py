@@ -65,6 +65,7 @@ FAILSAFE_ACTIONS = ("hold", "return", "continue")
 FTP_OPEN_FILE_RO, FTP_ACK, FTP_NAK = 4, 128, 129  # MAVLink FTP opcodes
 FTP_ERR_UNKNOWN_COMMAND, FTP_ERR_FILE_NOT_FOUND = 7, 10
 FAILSAFE_ACTION_OF_PARAM = {0: "continue", 1: "return", 2: "hold"}  # FS_ACTION, ArduRover's numbering
+FAILSAFE_PARAM_OF_ACTION = {action: number for number, action in FAILSAFE_ACTION_OF_PARAM.items()}
 # Which telemetry each TELEM_*_HZ parameter paces.
 TELEMETRY_PARAMS = {
     "TELEM_POS_HZ": (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT),
@@ -104,7 +105,7 @@ def param_overrides(failsafe: FailsafeConfig | None, streams_hz: dict[int, float
         if failsafe.action not in FAILSAFE_ACTIONS:
             raise ConfigError(f"failsafe action {failsafe.action!r}: use one of {', '.join(FAILSAFE_ACTIONS)}")
         out["FS_GCS_ENABLE"] = 1.0 if failsafe.enabled else 0.0
-        out["FS_ACTION"] = float({v: k for k, v in FAILSAFE_ACTION_OF_PARAM.items()}[failsafe.action])
+        out["FS_ACTION"] = float(FAILSAFE_PARAM_OF_ACTION[failsafe.action])
         out["FS_TIMEOUT"] = failsafe.timeout_s
     for name, msg_ids in TELEMETRY_PARAMS.items():
         rates = {streams_hz[m] for m in msg_ids if streams_hz and m in streams_hz}
@@ -446,9 +447,7 @@ class VehicleEndpoint:
         elif kind == "SET_HOME_POSITION":  # no ACK for this message: the new HOME_POSITION answers it
             self._after_ack = []
             self._set_home(*self.scenario.origin.to_local_e7(message.latitude, message.longitude))
-            for reply in self._after_ack:
-                self._send(reply)
-            self._after_ack = []
+            self._send_replies()
         elif kind == "SETUP_SIGNING":
             accepted, text = handle_setup_signing(self.codec, self.key_path, message)
             self.statustext(mavlink.MAV_SEVERITY_NOTICE if accepted else mavlink.MAV_SEVERITY_WARNING, text)
@@ -473,7 +472,10 @@ class VehicleEndpoint:
         result = self._execute(message)
         self._last_command[key] = (now, result)
         self._ack(message, result)
-        for reply in self._after_ack:  # what a command asked for comes after its ACK, as ArduPilot sends it
+        self._send_replies()  # what a command asked for comes after its ACK, as ArduPilot sends it
+
+    def _send_replies(self) -> None:
+        for reply in self._after_ack:
             self._send(reply)
         self._after_ack = []
 

@@ -390,9 +390,10 @@ class FleetLink:
             if message.get_type() in kinds:
                 return message
 
-    def _last_error_text(self, robot_id: int, since_s: float) -> str:
-        for t, severity, text in reversed(self.status(robot_id).statustexts):
-            if t >= since_s and severity <= mavlink.MAV_SEVERITY_ERROR:
+    def _last_text(self, robot_id: int, since_s: float, severity: int) -> str:
+        """The newest STATUSTEXT since ``since_s`` at ``severity`` or worse (the reason a refusal travels with)."""
+        for t, level, text in reversed(self.status(robot_id).statustexts):
+            if t >= since_s and level <= severity:
                 return text
         return ""
 
@@ -442,7 +443,7 @@ class FleetLink:
                         continue  # a stale ACK from an earlier transfer
                     return getattr(message, "opaque_id", 0) or self._mission_id_after(robot_id)
                 time.sleep(0.05)  # the STATUSTEXT with the reason travels just before the ACK
-                reason = self._last_error_text(robot_id, started)
+                reason = self._last_text(robot_id, started, mavlink.MAV_SEVERITY_ERROR)
                 item = None
                 if "item " in reason:
                     try:
@@ -570,12 +571,6 @@ class FleetLink:
                 if answer is not None and _text(answer.param_id) == name:
                     return answer
         raise LinkTimeout(robot_id, f"parameter {name}")
-
-    def _last_text(self, robot_id: int, since_s: float, severity: int) -> str:
-        for t, level, text in reversed(self.status(robot_id).statustexts):
-            if t >= since_s and level <= severity:
-                return text
-        return ""
 
     def set_message_interval(self, robot_id: int, message_id: int, hz: float) -> None:
         interval = -1.0 if hz <= 0 else 1e6 / hz

@@ -20,7 +20,6 @@ OS-chosen port), the twin and one agent as processes (``harness.Fleet`` with
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import secrets
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,7 +32,7 @@ def passphrase_key_file(path: Path, passphrase: str) -> Path:
     """The agent's key file for ``passphrase``: SHA-256 of it, what MAVProxy's ``signing key`` uses."""
     from models.signing import SigningKey
 
-    SigningKey(hashlib.sha256(passphrase.encode("ascii")).digest(), "passphrase").save(path)
+    SigningKey.from_passphrase(passphrase).save(path)
     return path
 
 
