@@ -7,8 +7,8 @@ torch or pybullet load only for the commands that need them.
 A bench suite function has the signature ``run(quick: bool) -> dict | BenchResult``: it
 prints its own table as it goes and returns its named figures (a ``BenchResult`` adds their
 sample sizes and notes), which this module writes to ``--json PATH`` as
-``{"meta": ..., "figures": ...}`` (``ground.bench_result``). ``bench report`` is not a
-suite: it regenerates the README's figure table from those files (``ground.bench_report``).
+``{"meta": ..., "figures": ...}`` (``ground.bench.result``). ``bench report`` is not a
+suite: it regenerates the README's figure table from those files (``ground.bench.report``).
 """
 
 from __future__ import annotations
@@ -23,39 +23,39 @@ from models.errors import EpuckFleetError
 
 # name -> ("module:function", one-line help). Each function gets the parsed argv rest.
 BENCH_SUITES: dict[str, tuple[str, str]] = {
-    "twin": ("ground.bench_twin:run", "real-time factor of the twin: bare physics, in-process, lockstep bridge processes"),
-    "fleet": ("ground.bench_fleet:run", "the demo at 3, 5 and 8 robots, 5 seeds each: success, depletions, collisions, energy, rtf"),
-    "agent": ("ground.bench_agent:run", "the agent: tick latency per stage, A* fallback rate, mission success over seeded missions"),
-    "link": ("ground.bench_link:run", "fleet link: telemetry loss, ground CPU, upload latency, seq-number loss error, MAVProxy operations"),
-    "planning": ("ground.bench_planning:run", "learned planners: PDQN vs DQN steps, generalisation, paper-2 models, ONNX latency"),
-    "coop-perception": ("ground.bench_coop:run", "MADDPG vs independent DDPG (reach, collisions), ViT vs CNN (F1, range over IR), ViT latency"),
-    "chaos": ("ground.bench_chaos:run", "faults in real fleet runs (agent, ground, twin killed; lossy link; replay; soak), judged by the twin"),
-    "schedule": ("ground.scheduling.bench:run", "MOPFOA vs NSGA-II, MOEA/D, OOA, HBO, heuristics: hypervolume, IGD+, time"),
+    "twin": ("ground.bench.twin:run", "real-time factor of the twin: bare physics, in-process, lockstep bridge processes"),
+    "fleet": ("ground.bench.fleet:run", "the demo at 3, 5 and 8 robots, 5 seeds each: success, depletions, collisions, energy, rtf"),
+    "agent": ("ground.bench.agent:run", "the agent: tick latency per stage, A* fallback rate, mission success over seeded missions"),
+    "link": ("ground.bench.link:run", "fleet link: telemetry loss, ground CPU, upload latency, seq-number loss error, MAVProxy operations"),
+    "planning": ("ground.bench.planning:run", "learned planners: PDQN vs DQN steps, generalisation, paper-2 models, ONNX latency"),
+    "coop-perception": ("ground.bench.coop:run", "MADDPG vs independent DDPG (reach, collisions), ViT vs CNN (F1, range over IR), ViT latency"),
+    "chaos": ("ground.bench.chaos:run", "faults in real fleet runs (agent, ground, twin killed; lossy link; replay; soak), judged by the twin"),
+    "schedule": ("ground.bench.schedule:run", "MOPFOA vs NSGA-II, MOEA/D, OOA, HBO, heuristics: hypervolume, IGD+, time"),
 }
 
 # `bench report`: ("module:function", one-line help); the function takes argv and returns an exit code.
-BENCH_REPORT = ("ground.bench_report:main",
+BENCH_REPORT = ("ground.bench.report:main",
                 "regenerate the README's figure table from the newest runs/bench-*.json of each suite (--check)")
 
 # name -> ("module:function", one-line help); the function takes argv (list[str]) and returns an exit code.
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
-    "demo": ("ground.demo:demo", "the fleet end to end: twin, agents and ground as processes, MOPFOA, live view, summary"),
-    "run": ("ground.demo:run", "attach to a running fleet (twin and agents started by hand): schedule, dispatch, watch"),
-    "keygen": ("ground.keys:main", "write a new MAVLink signing key file (mode 0600), random or from a GCS passphrase"),
-    "waypoints": ("ground.stock_gcs:waypoints_main", "write a QGC WPL mission file (MAVProxy `wp load`, QGroundControl) from arena points"),
-    "netem": ("ground.netem:main", "run a seeded fault-injecting UDP proxy (drop, duplicate, reorder, delay, corrupt)"),
-    "train": ("ground.train_dqn:main", "train a PDQN or DQN planner (presets: pdqn-general, dqn-general, paper2-dqn)"),
-    "export": ("ground.export:main", "export a trained Q-network to ONNX with its model card (checked, parity 1e-5)"),
-    "federated": ("ground.federated:main", "federated DQN on the greenhouse (FedAvg; in-process or Flower)"),
+    "demo": ("ground.station.demo:demo", "the fleet end to end: twin, agents and ground as processes, MOPFOA, live view, summary"),
+    "run": ("ground.station.demo:run", "attach to a running fleet (twin and agents started by hand): schedule, dispatch, watch"),
+    "keygen": ("ground.station.keys:main", "write a new MAVLink signing key file (mode 0600), random or from a GCS passphrase"),
+    "waypoints": ("ground.station.stock_gcs:waypoints_main", "write a QGC WPL mission file (MAVProxy `wp load`, QGroundControl) from arena points"),
+    "netem": ("ground.station.netem:main", "run a seeded fault-injecting UDP proxy (drop, duplicate, reorder, delay, corrupt)"),
+    "train": ("ground.training.dqn:main", "train a PDQN or DQN planner (presets: pdqn-general, dqn-general, paper2-dqn)"),
+    "export": ("ground.training.export:main", "export a trained Q-network to ONNX with its model card (checked, parity 1e-5)"),
+    "federated": ("ground.training.federated:main", "federated DQN on the greenhouse (FedAvg; in-process or Flower)"),
     "planners": ("ground.planners.compare:main", "compare DFS/BFS/Dijkstra/A*/greedy/RRT/RRT-Connect/RRT* and the learned planners"),
     "schedule": ("ground.scheduling.cli:main", "schedule a scenario's tasks (MOPFOA or a baseline), print/plot the front"),
     "calibrate-energy": ("ground.scheduling.calibrate:main", "fit the scheduler's energy model by driving a robot in the twin"),
-    "train-maddpg": ("ground.train_maddpg:main", "train MADDPG (or independent DDPG, --algo ddpg) on the multi-robot env"),
-    "export-actor": ("ground.export_coop:main_actor", "export a MADDPG actor to ONNX with its model card (checked, parity 1e-5)"),
+    "train-maddpg": ("ground.training.maddpg:main", "train MADDPG (or independent DDPG, --algo ddpg) on the multi-robot env"),
+    "export-actor": ("ground.training.export_coop:main_actor", "export a MADDPG actor to ONNX with its model card (checked, parity 1e-5)"),
     "vit-dataset": ("twin.vit_dataset:main", "render the obstacle detector's dataset with the twin's camera (labels from geometry)"),
-    "train-vit": ("ground.train_vit:main", "train the ViT obstacle detector (or the tiny CNN baseline, --model cnn)"),
-    "export-detector": ("ground.export_coop:main_detector", "export an obstacle detector to ONNX with its model card (checked, parity 1e-5)"),
-    "replay": ("ground.mcap_replay:main", "recorded runs (MCAP): info, plot, video (GIF/MP4), stream MAVLink to a GCS; salvages crashed files"),
+    "train-vit": ("ground.training.vit:main", "train the ViT obstacle detector (or the tiny CNN baseline, --model cnn)"),
+    "export-detector": ("ground.training.export_coop:main_detector", "export an obstacle detector to ONNX with its model card (checked, parity 1e-5)"),
+    "replay": ("ground.replay.cli:main", "recorded runs (MCAP): info, plot, video (GIF/MP4), stream MAVLink to a GCS; salvages crashed files"),
 }
 
 
@@ -83,7 +83,7 @@ def _bench(argv: list[str]) -> int:
     args = parser.parse_args(argv)
     if args.suite == "report":
         parser.error("`report` takes its own options, after it: python -m ground bench report --help")
-    from ground.bench_result import measure
+    from ground.bench.result import measure
 
     document = measure(args.suite, _load(BENCH_SUITES[args.suite][0]), quick=args.quick, arguments=list(argv))
     if args.json:

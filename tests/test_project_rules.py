@@ -60,21 +60,21 @@ ALLOWED: dict[str, dict[str, str]] = {
         "torch": "the table (trainers, export, federated, benchmark latency)",
         "pymoo": "the table (scheduling baselines and indicators)",
         "numpy": "everywhere (not in the table)",
-        "gymnasium": "train_dqn.py and train_maddpg.py take any Gymnasium / PettingZoo env (not in the table)",
-        "pybullet": "bench_twin.py (bare physics) and bench_coop.py (approach runs) drive it directly (not in the table)",
-        "onnx": "export.py checks the exported graph; bench_planning.py reads a model's weights (not in the table)",
-        "onnxruntime": "export.py checks parity with torch (not in the table)",
+        "gymnasium": "training/dqn.py and training/maddpg.py take any Gymnasium / PettingZoo env (not in the table)",
+        "pybullet": "bench/twin.py (bare physics) and bench/coop.py (approach runs) drive it directly (not in the table)",
+        "onnx": "training/export.py checks the exported graph; bench/planning.py reads a model's weights (not in the table)",
+        "onnxruntime": "training/export.py checks parity with torch (not in the table)",
         "pymavlink": "stock_gcs.py reads its mode names to parse MAVProxy's prompt (not in the table)",
-        "mcap": "replay_read.py and summary.py read the MCAP logs (not in the table)",
-        "zstandard": "replay_read.py salvages zstd chunks of crashed MCAP files (mcap's dependency; not in the table)",
+        "mcap": "replay/read.py and station/summary.py read the MCAP logs (not in the table)",
+        "zstandard": "replay/read.py salvages zstd chunks of crashed MCAP files (mcap's dependency; not in the table)",
         "matplotlib": "plots of the demo, trainers, scheduler and replay (not in the table)",
-        "PIL": "replay_draw.py writes GIFs (not in the table)",
-        "cv2": "replay_draw.py writes MP4s (not in the table)",
+        "PIL": "replay/draw.py writes GIFs (not in the table)",
+        "cv2": "replay/draw.py writes MP4s (not in the table)",
         "rich": "demo.py's live fleet view (not in the table)",
         "tqdm": "progress bars of the trainers and replay tools (not in the table)",
-        "yaml": "demo scenarios, bench_link.py, stock_gcs.py (not in the table)",
+        "yaml": "demo scenarios, bench/link.py, stock_gcs.py (not in the table)",
         "flwr": "federated.py's optional Flower engine (extra `flower`; not in the table)",
-        "foxglove": "replay_live.py's optional Foxglove server (extra `foxglove`; not in the table)",
+        "foxglove": "replay/live.py's optional Foxglove server (extra `foxglove`; not in the table)",
     },
 }
 # Where ARCHITECTURE.md narrows an allowed import to some modules: package -> import -> the modules that may.
@@ -82,12 +82,12 @@ ONLY_IN: dict[str, dict[str, set[str]]] = {
     "models": {"torch": {"models/networks.py", "models/networks_marl.py", "models/networks_vision.py"}},
     "ground": {
         # "twin (for training and benchmarks only)"; calibrate-energy drives a robot in it, vit-dataset renders with it
-        "twin": {"ground/train_dqn.py", "ground/train_maddpg.py", "ground/federated.py", "ground/bench_coop.py",
-                 "ground/bench_planning.py", "ground/bench_twin.py", "ground/scheduling/calibrate.py",
+        "twin": {"ground/training/dqn.py", "ground/training/maddpg.py", "ground/training/federated.py", "ground/bench/coop.py",
+                 "ground/bench/planning.py", "ground/bench/twin.py", "ground/scheduling/calibrate.py",
                  "ground/__main__.py"},
         # "torch (training only)": the trainers, the exports of what they trained, and two benchmarks' latency rows
-        "torch": {"ground/train_dqn.py", "ground/train_maddpg.py", "ground/train_vit.py", "ground/federated.py",
-                  "ground/export.py", "ground/export_coop.py", "ground/bench_coop.py", "ground/bench_planning.py"},
+        "torch": {"ground/training/dqn.py", "ground/training/maddpg.py", "ground/training/vit.py", "ground/training/federated.py",
+                  "ground/training/export.py", "ground/training/export_coop.py", "ground/bench/coop.py", "ground/bench/planning.py"},
     },
 }
 FIRST_PARTY = frozenset(PACKAGES)
@@ -166,7 +166,7 @@ def test_the_import_walker_sees_string_imports():
         import os, numpy.linalg
         from twin.world import World
         from . import sibling
-        importlib.import_module("ground.demo")
+        importlib.import_module("ground.station.demo")
         __import__("torch")
         import_module(".relative", "models")
         TABLE = {"x": ("agent.core:main", "help")}
@@ -174,14 +174,14 @@ def test_the_import_walker_sees_string_imports():
     """)
     found = {(imp.line, imp.name, imp.how) for imp in _imports(source)}
     assert found == {(2, "os", "import"), (2, "numpy.linalg", "import"), (3, "twin.world", "from"),
-                     (5, "ground.demo", "import_module()"), (6, "torch", "__import__()"),
+                     (5, "ground.station.demo", "import_module()"), (6, "torch", "__import__()"),
                      (8, "agent.core", '"module:function"')}
 
 
 def test_the_registries_of_the_ground_cli_are_seen():
     names = {imp.name for imp in _imports((ROOT / "ground" / "__main__.py").read_text())
              if imp.how == '"module:function"'}
-    assert {"ground.demo", "ground.bench_twin", "twin.vit_dataset"} <= names
+    assert {"ground.station.demo", "ground.bench.twin", "twin.vit_dataset"} <= names
 
 
 def test_nothing_outside_tests_imports_agent():

@@ -9,7 +9,7 @@ import time
 import pytest
 
 from agent.vehicle import FailsafeConfig, VehicleEndpoint
-from ground.fleet_link import FleetLink
+from ground.station.fleet_link import FleetLink
 from models.scenario import load_scenario
 from models.signing import SigningKey
 

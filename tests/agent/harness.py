@@ -12,7 +12,7 @@ from pathlib import Path
 
 import yaml
 
-from ground.fleet_link import FleetLink
+from ground.station.fleet_link import FleetLink
 from models.scenario import SCENARIO_DIR
 from models.signing import SigningKey
 

@@ -4,7 +4,7 @@ MAVProxy reads commands from stdin in its interactive loop even when stdin is a 
 (``input()`` without a terminal); ``--daemon`` and ``--non-interactive`` stop it reading
 stdin at all, so neither is used. Closing stdin makes it exit; ``close()`` also kills it.
 
-The driver itself (``MAVProxy``) lives in ``ground.stock_gcs``, which ``bench link`` uses too.
+The driver itself (``MAVProxy``) lives in ``ground.station.stock_gcs``, which ``bench link`` uses too.
 What it prints is read in a background thread. Its prompt (``MANUAL> ``, ``AUTO> ``: the
 vehicle's mode name from MAVProxy's own table) is written, without a newline, each time it
 reads a line; the reader takes prompts off the start of lines and keeps them apart, so a
@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
-from ground.stock_gcs import MODULES, MAVProxy, MAVProxyError, free_udp_port, mavproxy_script  # noqa: F401
+from ground.station.stock_gcs import MODULES, MAVProxy, MAVProxyError, free_udp_port, mavproxy_script  # noqa: F401
 
 
 def passphrase_key_file(path: Path, passphrase: str) -> Path:

@@ -10,7 +10,7 @@ import time
 import pytest
 from mcap.reader import make_reader
 
-from ground.fleet_link import CommandFailed
+from ground.station.fleet_link import CommandFailed
 from models.mavlink_io import mavlink
 from models.mission_items import MissionItem
 

@@ -14,8 +14,8 @@ import time
 from pathlib import Path
 
 
-from ground.fleet_supervisor import FleetSupervisor, PlanFile, RobotPlan
-from ground.replay_read import read_recording
+from ground.station.supervisor import FleetSupervisor, PlanFile, RobotPlan
+from ground.replay.read import read_recording
 from models.fleet import WIRE_SEQ_OFFSET, AgentMode
 from models.mission_items import MissionItem
 

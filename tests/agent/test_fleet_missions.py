@@ -7,8 +7,8 @@ import time
 import numpy as np
 import pytest
 
-from ground.fleet_link import CommandFailed, MissionRejected
-from ground.netem import Impairment, NetemProxy
+from ground.station.fleet_link import CommandFailed, MissionRejected
+from ground.station.netem import Impairment, NetemProxy
 from models.fleet import AgentMode, RoverMode
 from models.mavlink_io import mavlink
 from models.mission_items import MAV_CMD_DOCK_AND_CHARGE, MissionItem

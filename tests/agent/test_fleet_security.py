@@ -9,7 +9,7 @@ import time
 import pytest
 
 from agent.vehicle import FailsafeConfig
-from ground.fleet_link import ParamRefused
+from ground.station.fleet_link import ParamRefused
 from models.fleet import AgentMode, GCS_COMPONENT_ID, GCS_SYSTEM_ID
 from models.mavlink_io import MavCodec, UdpEndpoint, mavlink
 from models.signing import SigningKey

@@ -5,7 +5,7 @@ The agent is a real ``python -m agent --bridge none`` process (it holds its star
 the ground is ``mavutil.mavlink_connection("udpin:127.0.0.1:0")`` in this process, system 255,
 component 190, signing as ``mavutil`` signs. One agent serves the module; a test that changes
 the vehicle (armed, mode, home, cruise speed, telemetry rates) puts it back before it ends.
-The lossy-link test starts its own agent behind ``ground.netem.NetemProxy``.
+The lossy-link test starts its own agent behind ``ground.station.netem.NetemProxy``.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":
 if _mavlink20_before is None:
     del os.environ["MAVLINK20"]
 
-from ground.netem import Impairment, NetemProxy  # noqa: E402
+from ground.station.netem import Impairment, NetemProxy  # noqa: E402
 from models.fleet import DEFAULT_STREAMS_HZ, AgentMode, RoverMode  # noqa: E402
 from models.mavlink_io import ProtocolVersion  # noqa: E402
 from models.scenario import load_scenario  # noqa: E402

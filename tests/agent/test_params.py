@@ -315,7 +315,7 @@ def test_a_parameter_set_over_the_link_survives_an_agent_restart_and_a_flag_wins
     import subprocess
     import sys
 
-    from ground.fleet_link import FleetLink
+    from ground.station.fleet_link import FleetLink
     from harness import ENV, ROOT
 
     params = tmp_path / "agent-1.params.json"

@@ -19,7 +19,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 ENV = dict(os.environ, PYTHONPATH=str(ROOT))
-FAMILIES = ("10x2", "30x3", "60x5")  # ground/scheduling/bench.py: tasks x robots
+FAMILIES = ("10x2", "30x3", "60x5")  # ground/bench/schedule.py: tasks x robots
 
 PROMISED: dict[str, tuple[str, ...]] = {
     "twin": tuple(f"rtf_{kind}_{n}" for kind in ("bare", "inproc", "lockstep_procs") for n in (1, 4, 8))

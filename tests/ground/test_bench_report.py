@@ -1,5 +1,5 @@
-"""Self-describing bench JSON (``ground.bench_result``) and the README's generated figure table
-(``ground.bench_report``): a fake suite run through ``python -m ground bench``'s own code, real git
+"""Self-describing bench JSON (``ground.bench.result``) and the README's generated figure table
+(``ground.bench.report``): a fake suite run through ``python -m ground bench``'s own code, real git
 repositories in a temporary folder, real files in a temporary ``runs/``."""
 
 from __future__ import annotations
@@ -18,15 +18,16 @@ import numpy as np
 import pytest
 
 import ground.__main__ as ground_main
-from ground import bench_report, bench_result
-from ground.bench_report import BEGIN, END, ROWS, BenchReportError
-from ground.bench_result import BenchResult, percentile_or_max
+from ground.bench import report as bench_report
+from ground.bench import result as bench_result
+from ground.bench.report import BEGIN, END, ROWS, BenchReportError
+from ground.bench.result import BenchResult, percentile_or_max
 
 ROOT = Path(__file__).resolve().parents[2]
 FAKE_SUITE = '''
 import time
 
-from ground.bench_result import BenchResult
+from ground.bench.result import BenchResult
 
 
 def run(quick):
@@ -53,7 +54,7 @@ def _git(repo: Path, *args: str) -> str:
 
 @pytest.fixture
 def repo(tmp_path, monkeypatch) -> Path:
-    """A clean checkout with one commit, standing in for this project's (``ground.bench_result.ROOT``)."""
+    """A clean checkout with one commit, standing in for this project's (``ground.bench.result.ROOT``)."""
     if shutil.which("git") is None:
         pytest.skip("git is not installed")
     for name in ("GIT_DIR", "GIT_WORK_TREE", "GIT_INDEX_FILE"):
@@ -159,12 +160,12 @@ def test_from_100_samples_it_is_the_nearest_rank_percentile():
 
 
 def test_no_bench_module_keeps_its_own_percentile_helper():
-    modules = [p for p in sorted((ROOT / "ground").rglob("bench*.py")) if p.name != "bench_result.py"]
+    modules = [p for p in sorted((ROOT / "ground" / "bench").glob("*.py")) if p.name not in ("result.py", "__init__.py")]
     assert len(modules) >= 9
     own = [str(p.relative_to(ROOT)) for p in modules
            if re.search(r"^\s*def _?percentile\w*\(", p.read_text(), re.MULTILINE)]
-    assert not own, f"use ground.bench_result.percentile_or_max instead: {own}"
-    assert "percentile_or_max(" in (ROOT / "ground" / "bench_link.py").read_text()
+    assert not own, f"use ground.bench.result.percentile_or_max instead: {own}"
+    assert "percentile_or_max(" in (ROOT / "ground" / "bench" / "link.py").read_text()
 
 
 def test_a_result_built_in_sections_keeps_every_part():

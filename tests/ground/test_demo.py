@@ -25,7 +25,7 @@ def _demo(out: Path, *args: str) -> subprocess.Popen:
 
 
 def _truth(path: Path) -> dict:
-    """Independent of ``ground.summary``: events, per-robot path length and energy, last time."""
+    """Independent of ``ground.station.summary``: events, per-robot path length and energy, last time."""
     events: Counter = Counter()
     last_xy: dict[str, tuple[float, float]] = {}
     path_m: dict[str, float] = {}

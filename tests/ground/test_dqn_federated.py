@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-import ground.federated
-from ground.federated import DQNClient, FedConfig, fedavg, get_parameters, initial_parameters, run
-from ground.train_dqn import evaluate
+import ground.training.federated
+from ground.training.federated import DQNClient, FedConfig, fedavg, get_parameters, initial_parameters, run
+from ground.training.dqn import evaluate
 from models.errors import ConfigError
 from models.networks import build_network
 from twin.gridenv import make_paper2_eval
@@ -48,7 +48,7 @@ def test_tiny_federated_run_end_to_end(tmp_path, monkeypatch):
         averaged.append((results, out))
         return out
 
-    monkeypatch.setattr(ground.federated, "fedavg", spy)
+    monkeypatch.setattr(ground.training.federated, "fedavg", spy)
     summary = run(_tiny(tmp_path), command="python -m ground federated --rounds 2")
     run_dir = tmp_path / "fedavg-inprocess-s2"
     rounds = json.loads((run_dir / "rounds.json").read_text())

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from ground.replay import PrioritizedReplayBuffer, ReplayBuffer, ReplayBufferError, SumTree
-from ground.train_dqn import Learner, td_target
+from ground.training.replay_buffer import PrioritizedReplayBuffer, ReplayBuffer, ReplayBufferError, SumTree
+from ground.training.dqn import Learner, td_target
 
 
 def test_sum_tree_updates_keep_every_node_the_sum_of_its_children():

@@ -11,7 +11,7 @@ import pytest
 import torch
 from gymnasium import spaces
 
-from ground.train_dqn import PRESETS, Config, evaluate, make_envs, train
+from ground.training.dqn import PRESETS, Config, evaluate, make_envs, train
 from models.networks import build_network
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -8,8 +8,8 @@ import onnx
 import pytest
 import torch
 
-from ground.export import export_checkpoint, export_module
-from ground.train_dqn import Config, train
+from ground.training.export import export_checkpoint, export_module
+from ground.training.dqn import Config, train
 from models.cards import ModelCard, ModelError, card_path_for, sha256_file
 from models.networks import QNetwork
 from models.observation import EGOCENTRIC_V1, PAPER2_V1

@@ -13,7 +13,7 @@ import torch
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from ground.train_maddpg import Config, JointSpaces, Learner, _make_env, evaluate, train
+from ground.training.maddpg import Config, JointSpaces, Learner, _make_env, evaluate, train
 from models.coop_observation import COOP_V1
 from models.errors import ConfigError
 from twin.multirobot_env import MultiRobotEnv

@@ -23,9 +23,9 @@ from PIL import Image
 
 from agent.telemetry_log import AgentLog
 from ground.__main__ import main as ground_main
-from ground.mcap_replay import info_dict
-from ground.replay_read import read_recording
-from ground.replay_stream import stream_telemetry
+from ground.replay.cli import info_dict
+from ground.replay.read import read_recording
+from ground.replay.stream import stream_telemetry
 from models.mavlink_io import MavCodec, MissionCurrent, mavlink
 from models.signing import SigningKey
 
@@ -291,7 +291,7 @@ def test_live_foxglove_view_on_localhost(agents):
     pytest.importorskip("foxglove", reason="optional: pip install foxglove-sdk")
     import base64
 
-    from ground.replay_live import serve
+    from ground.replay.live import serve
 
     files, written = agents
     ready, stop = threading.Event(), threading.Event()

@@ -5,7 +5,7 @@ from __future__ import annotations
 import socket
 import time
 
-from ground.netem import Impairment, NetemProxy
+from ground.station.netem import Impairment, NetemProxy
 
 
 def _pipe(impairment: Impairment, count: int = 400, seed: int = 3) -> tuple[list[bytes], NetemProxy]:

@@ -124,7 +124,7 @@ def test_archive_keeps_the_extremes_when_truncating():
 
 
 def test_bench_scores_every_algorithm_against_the_union_of_fronts():
-    from ground.scheduling.bench import run_instance
+    from ground.bench.schedule import run_instance
 
     scores = run_instance(8, 2, seed=0, budget=120, algorithms=["mopfoa", "nsga2", "random", "greedy"])
     assert set(scores) == {"mopfoa", "nsga2", "random", "greedy"}

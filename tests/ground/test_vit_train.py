@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from ground.train_vit import Config, augment_batch, build_model, f1_scores, load_split, metrics_of, predict_torch, train
+from ground.training.vit import Config, augment_batch, build_model, f1_scores, load_split, metrics_of, predict_torch, train
 from models.errors import ConfigError
 from models.networks_vision import TinyCNN, ViTDetector
 from models.onnx_detector import CAMERA_RGB_V1, preprocess

@@ -8,8 +8,8 @@ import onnx
 import pytest
 import torch
 
-from ground.export_coop import export_actor_checkpoint
-from ground.train_maddpg import Config, train
+from ground.training.export_coop import export_actor_checkpoint
+from ground.training.maddpg import Config, train
 from models.cards import ModelError, card_path_for, sha256_file
 from models.constants import EPUCK
 from models.coop_observation import COOP_V1, coop_spec

@@ -8,7 +8,7 @@ import onnx
 import pytest
 import torch
 
-from ground.export_coop import export_detector_checkpoint
+from ground.training.export_coop import export_detector_checkpoint
 from models.cards import ModelError, card_path_for
 from models.networks_vision import TinyCNN, ViTDetector
 from models.onnx_actor import OnnxActor

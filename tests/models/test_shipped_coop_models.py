@@ -30,7 +30,7 @@ def test_shipped_models_are_small():
 
 
 def test_shipped_actor_drives_two_robots_through_a_crossing():
-    from ground.train_maddpg import JointSpaces, evaluate
+    from ground.training.maddpg import JointSpaces, evaluate
     from twin.multirobot_env import MultiRobotEnv
 
     actor = OnnxActor.load(shipped_model("maddpg_actor"))
@@ -40,7 +40,7 @@ def test_shipped_actor_drives_two_robots_through_a_crossing():
 
 
 def test_shipped_vit_sees_an_obstacle_beyond_the_ir_range():
-    from ground.bench_coop import approach_runs
+    from ground.bench.coop import approach_runs
 
     figures = approach_runs(OnnxDetector.load(shipped_model("vit_detector")), runs=1)
     assert figures["ir_first_detection_m"] <= 0.07 < 0.2 < figures["vit_first_detection_m"]

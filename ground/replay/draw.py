@@ -16,8 +16,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ground.replay_read import Recording, ReplayError
-from ground.replay_tracks import Track, Tracks, unique_detections, yaw_of
+from ground.replay.read import Recording, ReplayError
+from ground.replay.tracks import Track, Tracks, unique_detections, yaw_of
 
 if TYPE_CHECKING:
     from models.scenario import Scenario

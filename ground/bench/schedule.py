@@ -23,7 +23,7 @@ import time
 
 import numpy as np
 
-from ground.bench_result import BenchResult
+from ground.bench.result import BenchResult
 from ground.scheduling.algorithms import ALGORITHMS, DEFAULT_BUDGET, DEFAULT_POPULATION
 from ground.scheduling.indicators import feasible_front, igd_plus, normalised_hypervolume, reference_front
 from ground.scheduling.instance import generate_instance

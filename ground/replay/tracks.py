@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ground.replay_read import Recording, ReplayError
+from ground.replay.read import Recording, ReplayError
 
 _AGENT_LIBRARY = re.compile(r"agent (\d+)\s*$")
 

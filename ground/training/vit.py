@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ground.dataclass_cli import parse_config
+from ground.training.config_cli import parse_config
 from models.errors import ConfigError
 
 

@@ -332,7 +332,7 @@ def run_operations(timeout_s: float = 240.0) -> dict[str, tuple[bool, str]]:
     """MAVProxy (its own process, driven at its prompt) operates robot 1 on the warehouse twin; for each
     operation, whether it worked and why not. Judged from what MAVProxy shows (the tests also judge the
     robot's motion from the twin's ground truth)."""
-    from ground.procs import FleetProcesses
+    from ground.station.procs import FleetProcesses
     from models.scenario import load_scenario
     from models.signing import SigningKey
 

@@ -16,8 +16,8 @@ import threading
 import time
 from typing import Callable
 
-from ground.replay_read import Recording, ReplayError, merged_messages
-from ground.replay_stream import parse_rate
+from ground.replay.read import Recording, ReplayError, merged_messages
+from ground.replay.stream import parse_rate
 
 HOST = "127.0.0.1"  # never exposed beyond this machine
 SUBSCRIBE_GRACE_S = 0.5

@@ -3,16 +3,16 @@
 Works on the twin's ground truth (``truth.mcap``) and on agents' telemetry logs, one file
 or several merged on log time (simulation time in both). A file whose writer crashed (no
 summary, no footer) is salvaged: every chunk flushed before the damage is used and the
-count of recovered messages is reported (``ground.replay_read``).
+count of recovered messages is reported (``ground.replay.read``).
 
 - ``info``: like ``mcap info``: duration, start and end, per-topic counts, rates and schemas,
   chunks and compression, metadata, and whether the file is intact.
 - ``plot``: one PNG: trajectories over the map, state of charge over time, events and
-  detections (``ground.replay_draw``).
+  detections (``ground.replay.draw``).
 - ``video``: the run from above as a GIF (or MP4), optionally with the camera frames.
-- ``stream``: re-send the logged MAVLink telemetry to a GCS over UDP (``ground.replay_stream``).
+- ``stream``: re-send the logged MAVLink telemetry to a GCS over UDP (``ground.replay.stream``).
 - ``live`` (optional, needs ``pip install foxglove-sdk``): serve the files to Foxglove over
-  a websocket bound to 127.0.0.1 (``ground.replay_live``).
+  a websocket bound to 127.0.0.1 (``ground.replay.live``).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import json
 import sys
 from pathlib import Path
 
-from ground.replay_read import Recording, ReplayError, read_recordings, salvage_note
+from ground.replay.read import Recording, ReplayError, read_recordings, salvage_note
 from models import cli_args
 
 EPILOG = """examples (the twin writes OUT/truth.mcap; an agent writes --log, default runs/agent-ID-TIME.mcap):
@@ -123,8 +123,8 @@ def _title(recordings: list[Recording]) -> str:
 
 
 def _plot(args) -> int:
-    from ground.replay_draw import plot, resolve_scenario
-    from ground.replay_tracks import extract
+    from ground.replay.draw import plot, resolve_scenario
+    from ground.replay.tracks import extract
 
     recordings = read_recordings(args.files)
     _salvage_report(recordings)
@@ -134,8 +134,8 @@ def _plot(args) -> int:
 
 
 def _video(args) -> int:
-    from ground.replay_draw import resolve_scenario, video
-    from ground.replay_tracks import extract
+    from ground.replay.draw import resolve_scenario, video
+    from ground.replay.tracks import extract
 
     if args.fps <= 0 or (args.speed is not None and args.speed <= 0):
         raise ReplayError("--fps/--speed", "both must be positive")
@@ -150,7 +150,7 @@ def _video(args) -> int:
 
 
 def _stream(args) -> int:
-    from ground.replay_stream import load_key, parse_rate, stream_telemetry
+    from ground.replay.stream import load_key, parse_rate, stream_telemetry
 
     rate = parse_rate(args.rate)
     key = load_key(args.key, allow_open=args.allow_open_key)
@@ -164,7 +164,7 @@ def _stream(args) -> int:
 
 
 def _live(args) -> int:
-    from ground.replay_live import serve
+    from ground.replay.live import serve
 
     recordings = read_recordings(args.files)
     _salvage_report(recordings)

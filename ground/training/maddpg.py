@@ -50,7 +50,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ground.dataclass_cli import parse_config
+from ground.training.config_cli import parse_config
 from models.errors import ConfigError
 
 

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Callable
 
 from models.fleet import AGENT_COMPONENT_ID
 from models.mavlink_io import MavCodec, UdpEndpoint, mavlink, parse_url
-from ground.replay_read import LoggedMessage, Recording, ReplayError, merged_messages
+from ground.replay.read import LoggedMessage, Recording, ReplayError, merged_messages
 
 if TYPE_CHECKING:
     from models.signing import SigningKey

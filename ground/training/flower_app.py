@@ -2,8 +2,8 @@
 
 A Flower app project points its ``[tool.flwr.app.components]`` here::
 
-    serverapp = "ground.flower_app:server_app"
-    clientapp = "ground.flower_app:client_app"
+    serverapp = "ground.training.flower_app:server_app"
+    clientapp = "ground.training.flower_app:client_app"
 
 Each SuperNode must be started with ``--node-config "partition-id=K"`` (K = 0, 1, ...):
 it selects the client's private part of the greenhouse (``FedConfig.regions``). The
@@ -12,6 +12,6 @@ configuration is the paper's preset (``FedConfig()``); the server does not evalu
 Needs the optional extra: ``pip install 'epuck-fleet[flower]'``.
 """
 
-from ground.federated import FedConfig, flower_apps
+from ground.training.federated import FedConfig, flower_apps
 
 server_app, client_app = flower_apps(FedConfig())

@@ -1,6 +1,6 @@
 """``python -m ground bench coop-perception [--quick]``: MADDPG vs independent DDPG, ViT vs CNN.
 
-(a) cooperation: MADDPG and independent DDPG trained by ``ground.train_maddpg`` with the
+(a) cooperation: MADDPG and independent DDPG trained by ``ground.training.maddpg`` with the
     same settings and seeds (3 seeds x 40k joint steps; ``--quick``: 1 seed, a tiny
     budget), each on the ``mixed`` layouts (crossing and corridor swap) with 3 robots;
     the checkpoint kept is the best of the trainer's evaluations every 5k steps (on its
@@ -40,7 +40,7 @@ from statistics import median
 
 import numpy as np
 
-from ground.bench_result import BenchResult
+from ground.bench.result import BenchResult
 from models.cards import ModelError
 from models.onnx_policy import shipped_model
 
@@ -63,7 +63,7 @@ def _print_table(title: str, header: list[str], rows: list[list]) -> None:
 
 
 def cooperation(quick: bool, out_dir: Path) -> BenchResult:
-    from ground.train_maddpg import Config, JointSpaces, Learner, evaluate, train
+    from ground.training.maddpg import Config, JointSpaces, Learner, evaluate, train
     from twin.multirobot_env import MultiRobotEnv
 
     seeds = (1,) if quick else (1, 2, 3)
@@ -138,7 +138,7 @@ def _trained_learner(Config, JointSpaces, Learner, config, out_dir: Path):
 
 
 def perception(quick: bool, out_dir: Path) -> BenchResult:
-    from ground.train_vit import metrics_of
+    from ground.training.vit import metrics_of
     from models.onnx_detector import OnnxDetector, preprocess
     from twin.vit_dataset import render_split
 

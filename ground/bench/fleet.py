@@ -24,8 +24,8 @@ import statistics
 import tempfile
 from pathlib import Path
 
-from ground.bench_result import BenchResult
-from ground.demo import DemoConfig, run_demo
+from ground.bench.result import BenchResult
+from ground.station.demo import DemoConfig, run_demo
 
 SIZES = (3, 5, 8)
 SEEDS = (0, 1, 2, 3, 4)

@@ -50,7 +50,7 @@ from models.fleet import AgentMode
 from models.mavlink_io import mavlink
 from models.mission_items import MissionItem
 
-from ground.fleet_link import FleetLink, FleetLinkError
+from ground.station.fleet_link import FleetLink, FleetLinkError
 
 PLAN_VERSION = 1
 # PAUSED: an operator pressed HOLD on some GCS; the supervisor leaves the robot to them until it is resumed.
@@ -279,7 +279,7 @@ class FleetSupervisor:
 
 
 def new_plan_file(path: Path, scenario_name: str, fleet_plan, robot_ids: list[int], meta: dict) -> PlanFile:
-    """A plan file for a fresh dispatch of ``fleet_plan`` (``ground.dispatch.FleetPlan``)."""
+    """A plan file for a fresh dispatch of ``fleet_plan`` (``ground.station.dispatch.FleetPlan``)."""
     robots = {rid: RobotPlan(list(fleet_plan.items.get(rid, [])), list(fleet_plan.tags.get(rid, []))) for rid in robot_ids}
     plan = PlanFile(path, scenario_name, robots, meta)
     plan.save()

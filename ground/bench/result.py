@@ -15,7 +15,7 @@ returns as::
      "figures": {... exactly what the suite returned ...}}
 
 Figures keep the names and values the suites have always produced: results are read by
-those names (``ground.bench_report`` reads old flat files too).
+those names (``ground.bench.report`` reads old flat files too).
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MIN_SAMPLES_FOR_PERCENTILE = 100  # fewer than this, a tail percentile is just the largest sample: say so
 GIT_TIMEOUT_S = 10.0
 

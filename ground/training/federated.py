@@ -40,7 +40,7 @@ model within floating-point tolerance (Flower's FedAvg sums in float32, ours in 
 measured: 10 rounds x 10 episodes, largest parameter difference 2.1e-5, the same test
 success 0.872 from both engines).
 
-On separate machines (Flower's deployment engine) the apps of ``ground/flower_app.py``
+On separate machines (Flower's deployment engine) the apps of ``ground/training/flower_app.py``
 (built by ``flower_apps``) run unchanged: ``flower-superlink`` on the server, one
 ``flower-supernode --superlink SERVER:9092 --node-config "partition-id=K"`` per client
 machine, then ``flwr run``; see the README.
@@ -57,9 +57,9 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ground.dataclass_cli import parse_config
-from ground.replay import ReplayBuffer
-from ground.train_dqn import Learner, evaluate, linear_schedule
+from ground.training.config_cli import parse_config
+from ground.training.replay_buffer import ReplayBuffer
+from ground.training.dqn import Learner, evaluate, linear_schedule
 from models.errors import ConfigError
 
 

@@ -8,7 +8,7 @@ inputs and torch's outputs in the card, and writes the file's SHA-256 and size i
 card last. The later MADDPG actor and ViT exports go through the same function.
 
 The command exports a training run's checkpoint (``model.pt``, the best evaluation, or
-``final.pt``) written by ``ground.train_dqn`` or ``ground.federated``.
+``final.pt``) written by ``ground.training.dqn`` or ``ground.training.federated``.
 """
 
 from __future__ import annotations

@@ -10,9 +10,9 @@ A child that dies is reported with the path to its log and the demo exits non-ze
 ``run`` is the same ground station attached to a fleet it did not start: the twin and the
 agents are started by hand (see the README), possibly on other machines. Its run folder
 (``--out``) keeps its plan file (``plan.json``): a ``ground run`` started again with the
-same folder re-attaches to the fleet and carries on (``ground.fleet_supervisor``).
+same folder re-attaches to the fleet and carries on (``ground.station.supervisor``).
 
-Both can put the fault-injecting proxy (``ground.netem``) on the fleet link (``--netem
+Both can put the fault-injecting proxy (``ground.station.netem``) on the fleet link (``--netem
 drop=0.2,duplicate=0.05,reorder=0.05``) to see the fleet work through a lossy network. The
 demo holds the twin's clock at zero until every robot is armed (``--wait-for-agents`` and
 the agents' ``--join-when-armed``), so however long a lossy upload takes, no battery drains
@@ -41,9 +41,9 @@ from models.fleet import AgentMode
 from models.scenario import load_scenario
 from models.signing import SigningKey
 
-from ground.fleet_link import FleetLink
-from ground.fleet_supervisor import FleetSupervisor, PlanFile, new_plan_file
-from ground.procs import FleetProcesses, ProcessError
+from ground.station.fleet_link import FleetLink
+from ground.station.supervisor import FleetSupervisor, PlanFile, new_plan_file
+from ground.station.procs import FleetProcesses, ProcessError
 
 
 class FleetView:
@@ -106,7 +106,7 @@ class FleetView:
 
 def operate(link: FleetLink, plan: PlanFile, timeout_s: float, check=lambda: None, view: FleetView | None = None,
             reassign_after_s: float = 30.0) -> bool:
-    """Dispatch and supervise (``ground.fleet_supervisor``) until every robot's share of ``plan`` is
+    """Dispatch and supervise (``ground.station.supervisor``) until every robot's share of ``plan`` is
     behind it (True), a robot runs flat or ``timeout_s`` (wall clock) passes (False)."""
     supervisor = FleetSupervisor(link, plan, reassign_after_s)
     robot_ids = list(plan.robots)
@@ -133,7 +133,7 @@ def operate(link: FleetLink, plan: PlanFile, timeout_s: float, check=lambda: Non
 
 def parse_netem(spec: str):
     """``drop=0.2,duplicate=0.05,reorder=0.05,seed=1`` -> (Impairment, seed); raises ValueError naming the bad part."""
-    from ground.netem import Impairment
+    from ground.station.netem import Impairment
 
     fields = {f.name: f.type for f in dataclasses.fields(Impairment)}
     values: dict = {}
@@ -200,8 +200,8 @@ class DemoResult:
 
 def run_demo(config: DemoConfig) -> DemoResult:
     """Start the fleet, schedule, dispatch, watch, shut down, summarise from the twin's truth."""
-    from ground.dispatch import plan_fleet
-    from ground.summary import build_summary, plot_paths, plot_soc, read_truth
+    from ground.station.dispatch import plan_fleet
+    from ground.station.summary import build_summary, plot_paths, plot_soc, read_truth
 
     started = time.monotonic()
     impairment = parse_netem(config.netem) if config.netem else None  # bad input: an error before anything is written
@@ -229,7 +229,7 @@ def run_demo(config: DemoConfig) -> DemoResult:
     with FleetLink(key, host="127.0.0.1", port=0, origin=scenario.origin) as link:
         gcs_port = link.port
         if impairment is not None:
-            from ground.netem import NetemProxy
+            from ground.station.netem import NetemProxy
 
             proxy = NetemProxy(("127.0.0.1", link.port), impairment[0], impairment[1])
             gcs_port = proxy.port
@@ -385,9 +385,9 @@ def run(argv: list[str]) -> int:
     _fault_options(parser)
     args = parser.parse_args(argv)
     _check_netem(parser, args.netem)
-    from ground.dispatch import plan_fleet
-    from ground.fleet_supervisor import PlanFileError
-    from ground.keys import load_key_or_insecure
+    from ground.station.dispatch import plan_fleet
+    from ground.station.supervisor import PlanFileError
+    from ground.station.keys import load_key_or_insecure
 
     key = load_key_or_insecure(args.key, args.insecure, "ground", allow_open=args.allow_open_key)
     scenario = load_scenario(args.scenario)
@@ -425,7 +425,7 @@ def run(argv: list[str]) -> int:
     proxy = None
     host, port = args.host, args.port
     if args.netem:
-        from ground.netem import NetemProxy
+        from ground.station.netem import NetemProxy
 
         impairment, seed = parse_netem(args.netem)
         host, port = "127.0.0.1", 0  # the proxy takes --port; the ground sits behind it

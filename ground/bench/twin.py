@@ -25,7 +25,7 @@ from pathlib import Path
 
 import pybullet as p
 
-from ground.bench_result import BenchResult
+from ground.bench.result import BenchResult
 from models.scenario import load_scenario
 from twin.bridge_server import BridgeConfig, LockstepBridge
 from twin.scripted import ScriptedDriver, assign_round_robin
@@ -78,7 +78,7 @@ def lockstep_rtf(robots: int, sim_s: float) -> tuple[float, float]:
     """(rtf, share of wall time the twin spent waiting for answers)."""
     scenario = load_scenario(SCENARIO_SPEC).with_robots(robots)
     spec = f"{SCENARIO_SPEC}"
-    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[2]))
     with World(scenario, _config()) as world, LockstepBridge(
         world, BridgeConfig(base_port=0, wait_for_all=True, link_timeout_s=10.0), say=lambda text: None
     ) as bridge:

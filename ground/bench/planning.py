@@ -32,7 +32,7 @@ from statistics import median
 
 import numpy as np
 
-from ground.bench_result import BenchResult
+from ground.bench.result import BenchResult
 from models.onnx_policy import OnnxQPolicy, shipped_model
 
 
@@ -65,7 +65,7 @@ FULL_THRESHOLD, QUICK_THRESHOLD = 0.9, 0.8  # greedy success rate on held-out ma
 
 
 def sample_efficiency(quick: bool, out_dir: Path) -> BenchResult:
-    from ground.train_dqn import Config, train
+    from ground.training.dqn import Config, train
 
     seeds = [1] if quick else [1, 2, 3, 4, 5]
     budget = 15_000 if quick else 60_000

@@ -19,9 +19,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from ground.bench_result import BenchResult
-from ground.fleet_link import FleetLink, FleetLinkError
-from ground.procs import FleetProcesses, ProcessError
+from ground.bench.result import BenchResult
+from ground.station.fleet_link import FleetLink, FleetLinkError
+from ground.station.procs import FleetProcesses, ProcessError
 from models.mission_items import MissionItem
 from models.scenario import load_scenario
 from models.signing import SigningKey

@@ -6,7 +6,7 @@
 
 PDQN is the paper's sect. 4.2 (seed 000_*), eq. 9-15:
 
-* eq. 9-12, prioritized replay: see ``ground/replay.py`` (priority |delta| + eps,
+* eq. 9-12, prioritized replay: see ``ground/training/replay_buffer.py`` (priority |delta| + eps,
   P proportional to q^alpha, IS weights (M P)^-beta over their max in the minibatch);
 * eq. 13  q_eval = Q(s, a; theta)
 * eq. 14  q_target = r + gamma Q(s', argmax_b Q(s', b; theta); theta^-) -- the online net
@@ -42,8 +42,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ground.dataclass_cli import parse_config
-from ground.replay import ReplayBuffer, make_buffer
+from ground.training.config_cli import parse_config
+from ground.training.replay_buffer import ReplayBuffer, make_buffer
 from models.errors import ConfigError
 
 

@@ -1,6 +1,6 @@
 """Export the MADDPG actor and the obstacle detector to ONNX (``export-actor``, ``export-detector``).
 
-Both go through ``ground.export.export_module``, the PDQN issue's export path: symbolic
+Both go through ``ground.training.export.export_module``, the PDQN issue's export path: symbolic
 batch, ``onnx.checker`` full check, onnxruntime == torch within 1e-5 at batch 1 and 8 on
 reference inputs stored in the card, SHA-256 and size last, one self-contained file.
 The detector is a transformer: ``export_module`` traces with a batch of 4 (a batch-1
@@ -29,7 +29,7 @@ def export_actor_checkpoint(checkpoint: str | Path, out: str | Path, name: str |
     """Export actor ``agent`` (0 for a shared actor) of a ``train-maddpg`` checkpoint to ``out``."""
     import torch
 
-    from ground.export import export_module
+    from ground.training.export import export_module
     from models.coop_observation import COOP_V1
     from models.networks_marl import build_marl_network
     from models.onnx_actor import ACTION_NAMES
@@ -92,7 +92,7 @@ def export_detector_checkpoint(checkpoint: str | Path, out: str | Path, name: st
     """Export a ``train-vit`` checkpoint (ViT or CNN) to ``out`` with its card."""
     import torch
 
-    from ground.export import export_module
+    from ground.training.export import export_module
     from models.networks_vision import build_detector, parameter_count
     from models.onnx_detector import CAMERA_RGB_V1, OUTPUT_NAMES, preprocess
 

@@ -3,7 +3,7 @@
 Every row of the table is declared once, in ``ROWS``: which suite it reads, its label, a
 template naming the figures it shows (``{figure:format}``; a missing figure reads "n/a")
 and its goal. For each suite the newest of ``runs/bench-*.json`` is used: by
-``meta.started_utc`` in the self-describing files ``ground.bench_result`` writes, by the
+``meta.started_utc`` in the self-describing files ``ground.bench.result`` writes, by the
 file's modification time for older flat files (a dict of figures and no meta block; the
 suite is then read from the name, ``bench-<suite>[-anything].json``). A suite with no file
 keeps its rows, reading "not measured". Each row says when, ``quick`` or ``full`` and on how
@@ -146,7 +146,7 @@ def read_result(path: Path, suites: set[str]) -> Measured:
         raise BenchReportError(path, f"holds a {type(data).__name__}, not a dict of figures")
     meta = data.get("meta")
     mtime = datetime.fromtimestamp(path.stat().st_mtime, UTC)
-    if isinstance(meta, dict) and isinstance(data.get("figures"), dict):  # ground.bench_result's layout
+    if isinstance(meta, dict) and isinstance(data.get("figures"), dict):  # ground.bench.result's layout
         suite = meta.get("suite")
         if suite not in suites:
             raise BenchReportError(path, f"meta.suite {suite!r} is not a suite of the table")

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from ground.errors import GroundError
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _die_with_parent() -> None:

@@ -9,7 +9,7 @@ the same seed (the baseline every figure is measured against):
 | ``agent_kill`` | ``kill -9`` robot 2's agent once a third of the plan's items are behind the fleet, start it again with the same command 1 s later | robot 2 is armed and in a mission state again (or its share is done) |
 | ``ground_kill`` | the ground is ``ground run`` in its own process; ``kill -9`` it at a third, start it again with the same run folder 1 s later | the plan file records progress again |
 | ``twin_kill`` | ``kill -9`` the twin at a third, start a new one on the same bridge ports 2 s later (a new world: robots at their start poses; its truth is added to the first twin's salvaged truth) | no robot reports a lost bridge any more |
-| ``lossy20`` | the fleet link through ``ground.netem`` at 20 % drop, 5 % duplicates, 5 % reordering | (no single fault moment) |
+| ``lossy20`` | the fleet link through ``ground.station.netem`` at 20 % drop, 5 % duplicates, 5 % reordering | (no single fault moment) |
 | ``replay`` | a genuine signed ``ARM`` and ``MISSION_START`` captured off the wire, the agent ``kill -9``-ed and restarted, the captured packets sent again | |
 
 Figures (stable names): ``chaos_tasks_lost`` (over faulted runs: tasks the clean run of the
@@ -55,11 +55,11 @@ from models.mavlink_io import mavlink
 from models.scenario import load_scenario
 from models.signing import SigningKey
 
-from ground.bench_result import BenchResult
-from ground.fleet_link import FleetLink, FleetLinkError
-from ground.fleet_supervisor import FleetSupervisor, new_plan_file
-from ground.procs import ROOT, FleetProcesses, ProcessError
-from ground.replay_read import read_recording
+from ground.bench.result import BenchResult
+from ground.station.fleet_link import FleetLink, FleetLinkError
+from ground.station.supervisor import FleetSupervisor, new_plan_file
+from ground.station.procs import ROOT, FleetProcesses, ProcessError
+from ground.replay.read import read_recording
 
 SEEDS = (0, 1, 2, 3, 4)
 FAULTS = ("agent_kill", "ground_kill", "twin_kill", "lossy20")
@@ -153,8 +153,8 @@ def _truth(out: Path, twins: list[str]) -> tuple[set, int, float]:
 
 
 def _prepare(out: Path, seed: int, robots: int, tasks: int | None):
-    from ground.demo import _demo_scenario
-    from ground.dispatch import plan_fleet
+    from ground.station.demo import _demo_scenario
+    from ground.station.dispatch import plan_fleet
 
     shutil.rmtree(out, ignore_errors=True)
     out.mkdir(parents=True)
@@ -179,8 +179,8 @@ def _in_process_run(fault: str, seed: int, out: Path, robots: int, tasks: int | 
     with FleetLink(SigningKey.load(key_path), host="127.0.0.1", port=0) as link:
         gcs_port = link.port
         if fault == "lossy20":
-            from ground.demo import parse_netem
-            from ground.netem import NetemProxy
+            from ground.station.demo import parse_netem
+            from ground.station.netem import NetemProxy
 
             impairment, netem_seed = parse_netem(LOSSY)
             proxy = NetemProxy(("127.0.0.1", link.port), impairment, seed + netem_seed)
@@ -363,7 +363,7 @@ def _replay_attack(out: Path) -> tuple[int, int, int]:
 
 
 def _soak(runs: int) -> BenchResult:
-    from ground.demo import DemoConfig, run_demo
+    from ground.station.demo import DemoConfig, run_demo
 
     done, depletions, handovers = 0, 0, 0
     for i in range(runs):

@@ -15,7 +15,7 @@
   ``seq_loss_error`` is the difference on the clean link (goal 0; it was 0.996 while every
   packet carried seq 0), ``seq_loss_error_loss20`` at 20 % drop.
 - **stock GCS**: MAVProxy (a dev extra) operates one agent on the warehouse twin as a user
-  would: ``gcs_ops_ok`` of ``gcs_ops_total`` operations worked (``ground.stock_gcs``).
+  would: ``gcs_ops_ok`` of ``gcs_ops_total`` operations worked (``ground.station.stock_gcs``).
 """
 
 from __future__ import annotations
@@ -28,14 +28,14 @@ import tempfile
 import time
 from pathlib import Path
 
-from ground.bench_result import BenchResult, percentile_or_max
-from ground.fleet_link import FleetLink
-from ground.netem import Impairment, NetemProxy
+from ground.bench.result import BenchResult, percentile_or_max
+from ground.station.fleet_link import FleetLink
+from ground.station.netem import Impairment, NetemProxy
 from models.fleet import DEFAULT_STREAMS_HZ
 from models.mission_items import MissionItem
 from models.signing import SigningKey
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _fleet_scenario(path: Path, robots: int) -> Path:
@@ -75,8 +75,8 @@ def _stop(processes: list[subprocess.Popen]) -> None:
 
 
 def _stock_gcs(quick: bool) -> dict[str, float]:
-    """MAVProxy's operations against one agent (``ground.stock_gcs``); none when MAVProxy is not installed."""
-    from ground import stock_gcs
+    """MAVProxy's operations against one agent (``ground.station.stock_gcs``); none when MAVProxy is not installed."""
+    from ground.station import stock_gcs
 
     if stock_gcs.mavproxy_script() is None:
         print("stock GCS: MAVProxy is not installed (pip install '.[dev]'): gcs_ops not measured", flush=True)

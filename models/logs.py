@@ -1,0 +1,45 @@
+"""One logging set-up for every command line of the project (``--log-level``).
+
+Diagnostics (what a process is doing, warnings, why it gave up) go through :mod:`logging`
+to stderr, so they can be filtered by level and never mix with what a command is asked to
+print on stdout (tables, the live fleet view, JSON). Each module logs to
+``logging.getLogger(__name__)``; a command adds the flag and calls :func:`setup` once:
+
+    logs.add_argument(parser)
+    args = parser.parse_args(argv)
+    logs.setup(args.log_level)
+
+The format carries the level and the logger's name (``agent.runner``, ``twin.bridge_server``),
+so a fleet's interleaved stderr streams still say who spoke.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from typing import TextIO
+
+LEVELS = ("debug", "info", "warning", "error")
+DEFAULT_LEVEL = "info"
+FORMAT = "%(levelname)s %(name)s: %(message)s"
+
+
+def add_argument(parser: argparse.ArgumentParser, default: str = DEFAULT_LEVEL) -> None:
+    """Add ``--log-level {debug,info,warning,error}`` to ``parser``."""
+    parser.add_argument("--log-level", choices=LEVELS, default=default,
+                        help="how much the process reports on stderr: debug, info, warning or error "
+                             "(default: %(default)s)")
+
+
+def setup(level: str = DEFAULT_LEVEL, stream: TextIO | None = None) -> None:
+    """Send the project's log records at ``level`` and above to ``stream`` (stderr).
+
+    Replaces the handlers a previous call installed, so calling it again (tests, a command
+    run in-process twice) changes the level instead of doubling every line.
+    """
+    if level not in LEVELS:
+        raise ValueError(f"log level {level!r} is not one of {', '.join(LEVELS)}")
+    handler = logging.StreamHandler(sys.stderr if stream is None else stream)
+    handler.setFormatter(logging.Formatter(FORMAT))
+    logging.basicConfig(level=getattr(logging, level.upper()), handlers=[handler], force=True)
