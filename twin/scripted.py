@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from models.constants import EPUCK
+from models import grid_moves
 from models.frames import wrap_angle
 from models.kinematics import wheel_speeds
 from models.scenario import Scenario, Task
@@ -102,10 +103,10 @@ class ScriptedDriver:
         for _ in range(LOOKAHEAD_CELLS):
             if field[cell] <= 0:
                 return goal
-            options = self.grid.neighbours(cell)
-            if not options:
+            step = grid_moves.descend(self.grid.occupied, field, cell, self.grid.cell_m, grid_moves.SCAN_8)
+            if step is None:
                 break
-            cell = min(options, key=lambda nc: field[nc[0]] + nc[1])[0]
+            cell = step[0]
         if field[cell] <= 0:
             return goal
         return self.grid.center_of(cell)
