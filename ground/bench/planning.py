@@ -132,7 +132,12 @@ def _rollout(policy: OnnxQPolicy, env) -> dict[str, np.ndarray]:
 
 
 class _CostGreedy:
-    """A policy-shaped baseline: the lowest cost-to-go neighbour that is not statically blocked."""
+    """A policy-shaped baseline: the lowest cost-to-go neighbour that is not statically blocked.
+
+    It reads the policy's observation (the patch around the robot), not the map, so it cannot
+    call ``models.grid_moves``; the penalty on a diagonal next to a blocked orthogonal cell is
+    that module's no-corner-cutting rule applied to the patch.
+    """
 
     def __init__(self, spec) -> None:
         from models.observation import move_deltas

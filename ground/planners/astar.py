@@ -4,6 +4,12 @@ Both heuristics are admissible and consistent on their grids, so the path is sho
 An unreachable goal raises ``NoPathError`` (PythonRobotics' A* "succeeds" with a
 one-point path there; we do not). ``best_first`` is shared with Dijkstra and greedy
 best-first search, which are the same loop with other weights.
+
+This is the comparison's search, not the system's: the robots plan with
+``models.grid_moves.astar`` (and its distance fields). It stays a loop of its own because
+the comparison needs what that one does not have: the g/h weights that make it Dijkstra or
+greedy best-first, 4-connectivity, and the count of expanded cells that the paper calls
+the search space. The move rule and the heuristics are ``models.grid_moves``'.
 """
 
 from __future__ import annotations
