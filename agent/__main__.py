@@ -14,11 +14,14 @@ holding its start pose (useful to try a GCS against it).
 from __future__ import annotations
 
 import argparse
+import logging
 import math
 import sys
 import time
 
-from models import cli_args
+from models import cli_args, logs
+
+log = logging.getLogger("agent")  # run as `python -m agent`, __name__ is "__main__"
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -42,7 +45,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--failsafe", choices=["hold", "return", "continue", "off"], default=None,
                         help="action when the ground's heartbeat is lost (parameters FS_GCS_ENABLE, FS_ACTION; "
                              "default: hold)")
-    parser.add_argument("--failsafe-timeout-s", type=cli_args.positive_float, default=None,
+    parser.add_argument("--wall-failsafe-timeout-s", type=cli_args.positive_float, default=None,
                         help="wall-clock seconds without a ground heartbeat before the failsafe acts (FS_TIMEOUT; "
                              "default: 5)")
     parser.add_argument("--models", type=cli_args.existing_dir, default=None,
@@ -60,9 +63,9 @@ def _parser() -> argparse.ArgumentParser:
                              "give-way (the baseline), or the shipped MADDPG actor (default: %(default)s)")
     parser.add_argument("--log", type=cli_args.or_none(cli_args.output_file), default=None,
                         help="MCAP log file (default: runs/agent-ID-TIME.mcap; 'none' to log nothing)")
-    parser.add_argument("--charge-target", type=cli_args.fraction, default=None,
+    parser.add_argument("--charge-target-frac", type=cli_args.fraction, default=None,
                         help="state of charge to charge up to, 0..1 (BATT_CHRG_TGT; default: 0.8, spares the battery)")
-    parser.add_argument("--reserve", type=cli_args.fraction, default=None,
+    parser.add_argument("--reserve-frac", type=cli_args.fraction, default=None,
                         help="never plan to arrive at a charger with less than this state of charge (BATT_RESERVE; "
                              "default: 0.1)")
     parser.add_argument("--params", default=None,
@@ -73,7 +76,7 @@ def _parser() -> argparse.ArgumentParser:
                         help="file that keeps the mission and its progress across restarts (default: agent-ID.state.json "
                              "beside the log; 'none' keeps nothing). Start the agent again with the same --state and "
                              "it carries on where it stopped")
-    parser.add_argument("--bridge-timeout-s", type=float, default=120.0,
+    parser.add_argument("--wall-bridge-timeout-s", type=float, default=120.0,
                         help="wall-clock seconds without a bridge tick before the agent gives up and exits 4; it reports "
                              "the loss after 1 s and waits for the twin meanwhile (default: %(default)s)")
     parser.add_argument("--join-when-armed", action="store_true",
@@ -86,9 +89,15 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--probe", action="store_true",
                         help="only check the bridge: answer ticks with zero wheel speeds and print the sensors")
     parser.add_argument("--ticks", type=cli_args.positive_int, default=20, help="with --probe: how many ticks to print (default: %(default)s)")
-    parser.add_argument("--timeout-s", type=cli_args.positive_float, default=5.0,
+    parser.add_argument("--wall-tick-timeout-s", type=cli_args.positive_float, default=5.0,
                         help="with --probe: wall-clock wait for each bridge tick before giving up (default: %(default)s)")
-    parser.add_argument("--duration-s", type=cli_args.positive_float, default=None, help="stop after this many wall seconds")
+    parser.add_argument("--wall-duration-s", type=cli_args.positive_float, default=None,
+                        help="stop after this many wall-clock seconds (default: run until stopped)")
+    logs.add_argument(parser)
+    for old, new in (("--failsafe-timeout-s", "--wall-failsafe-timeout-s"), ("--charge-target", "--charge-target-frac"),
+                     ("--reserve", "--reserve-frac"), ("--bridge-timeout-s", "--wall-bridge-timeout-s"),
+                     ("--timeout-s", "--wall-tick-timeout-s"), ("--duration-s", "--wall-duration-s")):
+        cli_args.old_spelling(parser, old, new)
     return parser
 
 
@@ -97,10 +106,10 @@ def _probe(args, scenario) -> int:
 
     with BridgeClient(args.bridge, args.id) as client:
         for _ in range(args.ticks):
-            frame = client.recv_frame(args.timeout_s)
+            frame = client.recv_frame(args.wall_tick_timeout_s)
             if frame is None:
-                print(f"error: no tick from {args.bridge} in {args.timeout_s:g} s; is the twin serving "
-                      f"{scenario.name} and is this robot {args.id}'s port right?", file=sys.stderr)
+                log.error("error: no tick from %s in %g s; is the twin serving %s and is this robot %d's port right?",
+                          args.bridge, args.wall_tick_timeout_s, scenario.name, args.id)
                 return 1
             ir = " ".join("  -- " if math.isinf(d) else f"{d * 100:4.1f}" for d in frame.ir_m)
             print(f"t={frame.time_usec / 1e6:8.2f} s  x={frame.x_m:6.3f} y={frame.y_m:6.3f} "
@@ -120,12 +129,12 @@ def _param_overrides(args) -> dict[str, float]:
         out["FS_GCS_ENABLE"] = 0.0 if args.failsafe == "off" else 1.0
         if args.failsafe != "off":
             out["FS_ACTION"] = float(FAILSAFE_PARAM_OF_ACTION[args.failsafe])
-    if args.failsafe_timeout_s is not None:
-        out["FS_TIMEOUT"] = args.failsafe_timeout_s
-    if args.reserve is not None:
-        out["BATT_RESERVE"] = args.reserve * 100.0
-    if args.charge_target is not None:
-        out["BATT_CHRG_TGT"] = args.charge_target * 100.0
+    if args.wall_failsafe_timeout_s is not None:
+        out["FS_TIMEOUT"] = args.wall_failsafe_timeout_s
+    if args.reserve_frac is not None:
+        out["BATT_RESERVE"] = args.reserve_frac * 100.0
+    if args.charge_target_frac is not None:
+        out["BATT_CHRG_TGT"] = args.charge_target_frac * 100.0
     if args.telemetry_hz is not None:
         out.update({name: args.telemetry_hz for name in ("TELEM_POS_HZ", "TELEM_ATT_HZ", "TELEM_STAT_HZ", "TELEM_BATT_HZ")})
     return out
@@ -138,11 +147,9 @@ def _run(args, scenario) -> int:
 
     if args.insecure:
         key = None
-        print("agent: WARNING: --insecure: the fleet link is not signed; anyone on the network can command this robot",
-              file=sys.stderr)
+        log.warning("--insecure: the fleet link is not signed; anyone on the network can command this robot")
     elif not args.key:
-        print("error: --key FILE is required (make one with `python -m ground keygen FILE`), or pass --insecure",
-              file=sys.stderr)
+        log.error("error: --key FILE is required (make one with `python -m ground keygen FILE`), or pass --insecure")
         return 2
     else:
         key = SigningKey.load(args.key, allow_open_permissions=args.allow_open_key)
@@ -160,13 +167,12 @@ def _run(args, scenario) -> int:
         from agent.battery import BatteryConfig
         from agent.runner import run_agent
 
-        log = next_free_log(wanted_log) if wanted_log is not None else None  # a restart never overwrites a log
+        mcap = next_free_log(wanted_log) if wanted_log is not None else None  # a restart never overwrites a log
         state = None if args.state == "none" else Path(args.state) if args.state else default_state_path(wanted_log, args.id)
-        print(f"agent {args.id}: bridge {args.bridge}, fleet link {args.gcs}"
-              f"{' signed, key ' + key.fingerprint() if key else ' UNSIGNED'}, log {log}, state {state}, "
-              f"params {params_path}", file=sys.stderr, flush=True)
-        return run_agent(args.id, scenario, args.bridge, args.gcs, key, params, log, args.models, args.planner,
-                         BatteryConfig(), args.duration_s, bridge_timeout_s=args.bridge_timeout_s,
+        log.info("agent %d: bridge %s, fleet link %s%s, log %s, state %s, params %s", args.id, args.bridge, args.gcs,
+                 " signed, key " + key.fingerprint() if key else " UNSIGNED", mcap, state, params_path)
+        return run_agent(args.id, scenario, args.bridge, args.gcs, key, params, mcap, args.models, args.planner,
+                         BatteryConfig(), args.wall_duration_s, bridge_timeout_s=args.wall_bridge_timeout_s,
                          stats_path=Path(args.stats) if args.stats else None, perception=args.perception,
                          controller=args.controller, state_path=state, join_when_armed=args.join_when_armed,
                          key_path=key_path)
@@ -176,10 +182,10 @@ def _run(args, scenario) -> int:
         start = scenario.robot(args.id).start
         vehicle.state.x_m, vehicle.state.y_m, vehicle.state.yaw_rad = start.x_m, start.y_m, start.yaw_rad
         vehicle.robot_attached = False  # no robot: SYS_STATUS reports none of its sensors healthy
-        print(f"agent {args.id}: fleet link to {args.gcs}{' signed, key ' + key.fingerprint() if key else ' UNSIGNED'}; "
-              f"no bridge: holding the start pose", file=sys.stderr, flush=True)
+        log.info("agent %d: fleet link to %s%s; no bridge: holding the start pose", args.id, args.gcs,
+                 " signed, key " + key.fingerprint() if key else " UNSIGNED")
         try:
-            while args.duration_s is None or time.monotonic() - started < args.duration_s:
+            while args.wall_duration_s is None or time.monotonic() - started < args.wall_duration_s:
                 vehicle.state.time_boot_ms = int((time.monotonic() - started) * 1000)
                 vehicle.poll(0.02)
                 if any(r[0] == "mission_start" for r in vehicle.requests) and not told_no_bridge:
@@ -193,18 +199,19 @@ def _run(args, scenario) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    logs.setup(args.log_level)
     from models.errors import EpuckFleetError
     from models.scenario import load_scenario
 
     try:
         scenario = load_scenario(args.scenario)
         if args.id not in [r.id for r in scenario.robots]:
-            print(f"error: robot {args.id} is not in scenario {scenario.name} "
-                  f"(robots: {', '.join(str(r.id) for r in scenario.robots)})", file=sys.stderr)
+            log.error("error: robot %d is not in scenario %s (robots: %s)", args.id, scenario.name,
+                      ", ".join(str(r.id) for r in scenario.robots))
             return 2
         return _probe(args, scenario) if args.probe else _run(args, scenario)
     except EpuckFleetError as error:
-        print(f"error: {error}", file=sys.stderr)
+        log.error("error: %s", error)
         return 2
 
 

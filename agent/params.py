@@ -30,9 +30,9 @@ the defaults of the running version. Read-only parameters are never saved.
 from __future__ import annotations
 
 import json
+import logging
 import math
 import struct
-import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -55,8 +55,11 @@ ChangeCallback = Callable[[str, Value], None]
 CrossCheck = Callable[[Mapping[str, Value], str], str | None]
 
 
-def _stderr(text: str) -> None:
-    print(text, file=sys.stderr, flush=True)
+log = logging.getLogger(__name__)
+
+
+def _warn(text: str) -> None:
+    log.warning("%s", text)
 
 
 def to_float32(value: float) -> float:
@@ -207,7 +210,7 @@ class ParamTable:
     """
 
     def __init__(self, specs: Sequence[ParamSpec], path: Path | None = None,
-                 overrides: Mapping[str, float] | None = None, warn: Callable[[str], None] = _stderr,
+                 overrides: Mapping[str, float] | None = None, warn: Callable[[str], None] = _warn,
                  checks: Sequence[CrossCheck] = DEFAULT_CHECKS) -> None:
         self._specs = {spec.name: spec for spec in specs}
         if len(self._specs) != len(specs):

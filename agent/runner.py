@@ -16,8 +16,8 @@ stand at its start pose; the agent replans from wherever the twin puts it). Past
 
 from __future__ import annotations
 
+import logging
 import signal
-import sys
 import time
 from pathlib import Path
 
@@ -33,6 +33,8 @@ from agent.telemetry_log import AgentLog
 from agent.params import ParamTable
 from agent.vehicle import VehicleEndpoint
 
+log = logging.getLogger(__name__)
+
 
 def load_planner(models_dir: str | None, planner: str):
     """The learned planner, or (None, reason) when it cannot be used."""
@@ -47,7 +49,7 @@ def load_planner(models_dir: str | None, planner: str):
         return None, str(error)
 
 
-def _write_stats(path: Path, core: AgentCore, tick_s: list[float], log) -> None:
+def _write_stats(path: Path, core: AgentCore, tick_s: list[float], mcap: AgentLog | None) -> None:
     """Timing and navigation figures for the benchmarks (sense-to-actuate per tick, wall clock)."""
     import json
 
@@ -67,8 +69,8 @@ def _write_stats(path: Path, core: AgentCore, tick_s: list[float], log) -> None:
         "camera_detections": core.counters.camera_detections, "actor_ticks": core.counters.actor_ticks,
         "battery_returns": core.counters.battery_returns, "charges": core.counters.charges,
         "pad_releases": core.counters.pad_releases, "evasions": core.counters.evasions, "battery_margin": round(core.battery.margin, 3),
-        "log_messages": log.messages if log else 0,
-        "log_total_mean_ms": (log.seconds_spent * 1e3 / n) if log else 0.0,  # all MCAP writes, MAVLink included
+        "log_messages": mcap.messages if mcap else 0,
+        "log_total_mean_ms": (mcap.seconds_spent * 1e3 / n) if mcap else 0.0,  # all MCAP writes, MAVLink included
     }
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(stats, indent=2) + "\n")
@@ -140,17 +142,17 @@ def run_agent(robot_id: int, scenario: Scenario, bridge_url: str, gcs_url: str, 
     detector, detector_error = load_detector(models_dir, perception)
     actor, actor_error = load_actor(models_dir, controller)
     model_error = "; ".join(e for e in (model_error, detector_error, actor_error) if e) or None
-    log = AgentLog(log_path, robot_id) if log_path else None
+    mcap = AgentLog(log_path, robot_id) if log_path else None
     started = time.monotonic()
     try:
         with VehicleEndpoint(robot_id, scenario, gcs_url, key, params=params, key_path=key_path) as vehicle, \
                 BridgeClient(bridge_url, robot_id) as bridge:
-            if log is not None:
-                vehicle.log_hook = log.mavlink
+            if mcap is not None:
+                vehicle.log_hook = mcap.mavlink
             if model_error:
                 vehicle.arm_blocker = f"model check failed: {model_error}"
-                print(f"agent {robot_id}: {vehicle.arm_blocker}", file=sys.stderr, flush=True)
-            core = AgentCore(scenario, robot_id, vehicle, learned, battery, log, detector, actor)
+                log.warning("agent %d: %s", robot_id, vehicle.arm_blocker)
+            core = AgentCore(scenario, robot_id, vehicle, learned, battery, mcap, detector, actor)
             core.nav.shield = planner != "pdqn-unshielded"
             start = scenario.robot(robot_id).start
             vehicle.state.x_m, vehicle.state.y_m = start.x_m, start.y_m
@@ -176,19 +178,19 @@ def run_agent(robot_id: int, scenario: Scenario, bridge_url: str, gcs_url: str, 
                     if not lost and silent > BRIDGE_LOST_AFTER_S:
                         lost = True
                         lost_at = time.monotonic() - silent
-                        print(f"agent {robot_id}: bridge lost: no tick from {bridge_url} for {silent:.1f} s; "
-                              f"waiting for it (giving up after {bridge_timeout_s:g} s)", file=sys.stderr, flush=True)
+                        log.warning("agent %d: bridge lost: no tick from %s for %.1f s; waiting for it (giving up after "
+                                    "%g s)", robot_id, bridge_url, silent, bridge_timeout_s)
                         core.bridge_lost(silent, bridge_url)
                     if silent > bridge_timeout_s:
-                        print(f"agent {robot_id}: error: no tick from {bridge_url} for {bridge_timeout_s:g} s; is the "
-                              f"twin (or the robot's driver) running? Exiting with {EXIT_BRIDGE_LOST}", file=sys.stderr)
+                        log.error("agent %d: error: no tick from %s for %g s; is the twin (or the robot's driver) "
+                                  "running? Exiting with %d", robot_id, bridge_url, bridge_timeout_s, EXIT_BRIDGE_LOST)
                         exit_code = EXIT_BRIDGE_LOST
                         break
                     continue
                 if lost:
                     lost = False
                     away = time.monotonic() - lost_at
-                    print(f"agent {robot_id}: bridge back after {away:.1f} s", file=sys.stderr, flush=True)
+                    log.info("agent %d: bridge back after %.1f s", robot_id, away)
                     core.bridge_back(away)
                 sensed = time.perf_counter()
                 left, right, grip = core.tick(frame)
@@ -199,8 +201,8 @@ def run_agent(robot_id: int, scenario: Scenario, bridge_url: str, gcs_url: str, 
                 bridge.send_wheels(frame.time_usec, left, right)
                 tick_s.append(time.perf_counter() - sensed)
             if stats_path is not None:
-                _write_stats(stats_path, core, tick_s, log)
+                _write_stats(stats_path, core, tick_s, mcap)
     finally:
-        if log is not None:
-            log.close()
+        if mcap is not None:
+            mcap.close()
     return exit_code

@@ -16,10 +16,14 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import logging
 import sys
 from pathlib import Path
 
+from models import logs
 from models.errors import EpuckFleetError
+
+log = logging.getLogger("ground")  # run as `python -m ground`, __name__ is "__main__"
 
 # name -> ("module:function", one-line help). Each function gets the parsed argv rest.
 BENCH_SUITES: dict[str, tuple[str, str]] = {
@@ -80,7 +84,9 @@ def _bench(argv: list[str]) -> int:
     parser.add_argument("--quick", action="store_true", help="a short run that finishes within a minute")
     parser.add_argument("--json", type=Path, metavar="PATH",
                         help='write {"meta": ..., "figures": ...} to this JSON file')
+    logs.add_argument(parser)
     args = parser.parse_args(argv)
+    logs.setup(args.log_level)
     if args.suite == "report":
         parser.error("`report` takes its own options, after it: python -m ground bench report --help")
     from ground.bench.result import measure
@@ -117,10 +123,10 @@ def main(argv: list[str] | None = None) -> int:
             return _bench(rest)
         return int(_load(SUBCOMMANDS[args.command][0])(rest) or 0)
     except EpuckFleetError as error:
-        print(f"error: {error}", file=sys.stderr)
+        log.error("error: %s", error)
         return 2
     except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
+        log.warning("interrupted")
         return 130
 
 

@@ -8,11 +8,31 @@ not resolve is an error at start, not a link that silently drops everything.
 
     parser.add_argument("--gcs", type=cli_args.udp_url, default="udpout:127.0.0.1:14550")
     parser.add_argument("--key", type=cli_args.existing_file)
+
+How the flags of ``python -m twin``, ``python -m agent`` and ``python -m ground ...`` are
+named (``tests/test_cli_conventions.py`` walks every parser and checks the rules marked *):
+
+- A flag's unit ends its name: ``--physics-hz``, ``--battery-wh``, ``--size-px``,
+  ``--delay-ms``. A share of a whole in 0..1 (a state of charge, a wheel speed over its
+  limit) ends in ``-frac``; the fault proxy's probabilities keep the names of its
+  ``--netem`` SPEC (``--drop``, ``--duplicate``...), which are probabilities by definition.
+- * A time in seconds says which clock: ``--sim-...-s`` for simulated time (the twin's
+  clock), ``--wall-...-s`` for wall-clock time (timeouts, waits, how long a process
+  runs): ``--sim-duration-s`` stops a twin at a simulated time, ``--wall-duration-s`` an
+  agent after wall seconds. Milliseconds (``-ms``) are the fault proxy's network latencies
+  and always wall clock.
+- One meaning per name: ``--robots N`` is a count (the scenario's first N robots),
+  ``--robot-ids 1,2`` a list of robot ids, ``--id`` the process's own robot id.
+- * Every flag has a ``help`` text, and every command has ``--log-level``
+  (``models.logs``): diagnostics go to stderr through :mod:`logging`, results to stdout.
+- A renamed flag keeps its old spelling working through :func:`old_spelling`: hidden from
+  ``--help``, it logs a one-line deprecation warning on stderr when used.
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
 import math
 import socket
 from collections.abc import Callable
@@ -193,3 +213,39 @@ def fraction(text: str) -> float:
     if not 0.0 <= value <= 1.0:
         raise argparse.ArgumentTypeError(f"{value:g} is not a fraction in 0..1")
     return value
+
+
+class _OldSpelling(argparse.Action):
+    """An option string kept for a renamed flag: it does what the new flag does, after a warning."""
+
+    def __init__(self, option_strings: list[str], dest: str, target: argparse.Action, new: str, **_ignored) -> None:
+        super().__init__(option_strings, target.dest, nargs=target.nargs, const=target.const,
+                         default=argparse.SUPPRESS, type=target.type, choices=target.choices,
+                         help=argparse.SUPPRESS, metavar=target.metavar)
+        self.target, self.new = target, new
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        log = logging.getLogger(__name__)
+        if not logging.getLogger().handlers:  # parsing comes before the command's logs.setup()
+            from models import logs
+
+            logs.setup("warning")
+        log.warning("%s is deprecated: it is now spelled %s", option_string, self.new)
+        self.target(parser, namespace, values, self.new)
+
+
+def old_spelling(parser: argparse.ArgumentParser, old: str, new: str) -> None:
+    """Keep the option string ``old`` working as the flag ``new`` (added to ``parser`` before).
+
+    ``old`` takes the same values as ``new``, is not shown in ``--help`` and logs a one-line
+    deprecation warning (``models.cli_args``, level warning) on stderr when it is used.
+    """
+    target = next((a for a in parser._actions if new in a.option_strings), None)
+    if target is None:
+        raise ValueError(f"{parser.prog}: no flag {new} to keep {old} for")
+    parser.add_argument(old, action=_OldSpelling, target=target, new=new)
+
+
+def is_old_spelling(action: argparse.Action) -> bool:
+    """Whether ``action`` is an old spelling kept by :func:`old_spelling` (for checkers of parsers)."""
+    return isinstance(action, _OldSpelling)

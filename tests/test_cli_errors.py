@@ -33,7 +33,7 @@ BAD = {
     "agent-gcs-host": ([*AGENT, "--gcs", "udpout:nohost.invalid:14550", "--insecure"], "--gcs"),
     "agent-bridge": (["agent", "--id", "1", "--scenario", "warehouse", "--bridge", "udpout:127.0.0.1", "--insecure"],
                      "--bridge"),
-    "agent-fraction": ([*AGENT, "--reserve", "1.5", "--insecure"], "--reserve"),
+    "agent-fraction": ([*AGENT, "--reserve-frac", "1.5", "--insecure"], "--reserve-frac"),
     "agent-missing-key": ([*AGENT, "--key", "{dir}/missing.key"], "--key"),
     "agent-open-key": ([*AGENT, "--key", "{dir}/open.key"], "chmod 600"),
     "agent-latin1-scenario": (["agent", "--id", "1", "--scenario", "{dir}/latin1.yaml", "--insecure"], "latin1.yaml"),
@@ -84,7 +84,7 @@ def test_a_bad_argument_gives_one_error_line_and_exit_2(case, files):
 
 def test_the_open_key_is_accepted_with_the_override(files):
     result = _run([*AGENT, "--key", str(files / "open.key"), "--allow-open-key", "--gcs", "udpout:127.0.0.1:9",
-                   "--duration-s", "0.5"])
+                   "--wall-duration-s", "0.5"])
     assert result.returncode == 0, result.stderr
 
 

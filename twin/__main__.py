@@ -9,13 +9,16 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import signal
 import sys
 import time
 from pathlib import Path
 
-from models import cli_args
+from models import cli_args, logs
 from models.errors import ConfigError, EpuckFleetError
+
+log = logging.getLogger("twin")  # run as `python -m twin`, __name__ is "__main__"
 
 
 def _world_options(parser: argparse.ArgumentParser) -> None:
@@ -28,13 +31,17 @@ def _world_options(parser: argparse.ArgumentParser) -> None:
                         help="control rate [Hz]; must divide the physics rate (default: %(default)s)")
     parser.add_argument("--camera-hz", type=cli_args.non_negative_float, default=5.0,
                         help="camera rate [Hz]; must divide the control rate; 0 turns cameras off (default: %(default)s)")
-    parser.add_argument("--camera-size", default="52x39", help="camera frame WxH in pixels, at most 64x64 (default: %(default)s)")
-    parser.add_argument("--duration-s", type=cli_args.non_negative_float, default=None, help="stop after this much simulated time [s]")
+    parser.add_argument("--camera-size-px", default="52x39", help="camera frame WxH in pixels, at most 64x64 (default: %(default)s)")
+    parser.add_argument("--sim-duration-s", type=cli_args.non_negative_float, default=None,
+                        help="stop after this much simulated time [s] (default: run: 600; serve: until stopped)")
     parser.add_argument("--speed", type=cli_args.non_negative_float, default=0.0,
                         help="0 = as fast as possible, 1 = real time, X = X times real time (default: %(default)s)")
     parser.add_argument("--gui", action="store_true", help="open pybullet's GUI window (needs a display)")
     parser.add_argument("--out", type=cli_args.output_dir, default=None,
                         help="folder for truth.mcap and report.json (default: runs/twin-SCENARIO-TIME)")
+    logs.add_argument(parser)
+    cli_args.old_spelling(parser, "--camera-size", "--camera-size-px")
+    cli_args.old_spelling(parser, "--duration-s", "--sim-duration-s")
 
 
 def _build(args):
@@ -45,9 +52,10 @@ def _build(args):
     if args.robots is not None:
         scenario = scenario.with_robots(args.robots)
     try:
-        width, height = (int(v) for v in args.camera_size.lower().split("x"))
+        width, height = (int(v) for v in args.camera_size_px.lower().split("x"))
     except ValueError:
-        raise SystemExit(f"error: --camera-size {args.camera_size!r}: expected WxH such as 52x39") from None
+        log.error("error: --camera-size-px %r: expected WxH such as 52x39", args.camera_size_px)
+        raise SystemExit(1) from None
     config = WorldConfig(physics_hz=args.physics_hz, control_hz=args.control_hz, camera_hz=args.camera_hz,
                          camera_width_px=width, camera_height_px=height, seed=args.seed, gui=args.gui)
     out = args.out or Path("runs") / f"twin-{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
@@ -59,9 +67,8 @@ def cmd_run(args) -> int:
 
     scenario, config, out = _build(args)
     out.mkdir(parents=True, exist_ok=True)
-    duration = 600.0 if args.duration_s is None else args.duration_s
-    print(f"twin: {scenario.name} with {len(scenario.robots)} robots, scripted driver, up to {duration:g} s simulated",
-          file=sys.stderr)
+    duration = 600.0 if args.sim_duration_s is None else args.sim_duration_s
+    log.info("%s with %d robots, scripted driver, up to %g s simulated", scenario.name, len(scenario.robots), duration)
     result = run_scripted(scenario, config, duration, out, speed=args.speed, progress=sys.stderr.isatty())
     print(format_report(result.report))
     print(f"\nground truth: {out / 'truth.mcap'}\nreport:       {out / 'report.json'}")
@@ -80,8 +87,9 @@ def cmd_serve(args) -> int:
         raise ConfigError(f"--bridge-port {args.bridge_port}: robot k listens on BRIDGE_PORT + k, and "
                           f"{len(scenario.robots)} robots would pass port 65535")
     out.mkdir(parents=True, exist_ok=True)
-    bridge_config = BridgeConfig(host=args.host, base_port=args.bridge_port, link_timeout_s=args.link_timeout_s,
+    bridge_config = BridgeConfig(host=args.host, base_port=args.bridge_port, link_timeout_s=args.wall_link_timeout_s,
                                  speed=args.speed, wait_for_all=args.wait_for_agents)
+    say = logging.getLogger("twin.bridge_server").info  # what the bridge says, as the bridge's own default does
     stop = {"now": False, "bridge": None}
 
     def _stop(signum, frame):  # noqa: ARG001 - signal handler signature
@@ -95,20 +103,21 @@ def cmd_serve(args) -> int:
     with World(scenario, config) as world, LockstepBridge(world, bridge_config) as bridge, \
             TruthRecorder(out / "truth.mcap", world) as recorder:
         stop["bridge"] = bridge
-        bridge.say = lambda text: (print(f"twin: {text}", file=sys.stderr, flush=True), recorder.log(3, text))
+        bridge.say = lambda text: (say(text), recorder.log(3, text))
         for robot in scenario.robots:
-            print(f"twin: robot {robot.id} bridge on udpout:{args.host}:{bridge.ports[robot.id]}", file=sys.stderr)
+            log.info("robot %d bridge on udpout:%s:%d", robot.id, args.host, bridge.ports[robot.id])
         if args.ports_file:
             bridge.write_ports_file(args.ports_file)
-        print(f"twin: serving {scenario.name}; {'waiting for every agent' if args.wait_for_agents else 'free-running until an agent answers'}"
-              f"; ground truth to {out / 'truth.mcap'}", file=sys.stderr, flush=True)
+        log.info("serving %s; %s; ground truth to %s", scenario.name,
+                 "waiting for every agent" if args.wait_for_agents else "free-running until an agent answers",
+                 out / "truth.mcap")
         recorder.log(2, f"bridge up for {len(scenario.robots)} robots")
-        while not stop["now"] and (args.duration_s is None or world.sim_time_s < args.duration_s):
+        while not stop["now"] and (args.sim_duration_s is None or world.sim_time_s < args.sim_duration_s):
             bridge.step()
             recorder.record()
         report = build_report(world, time.perf_counter() - wall_start, {"driver": "bridge"})
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
-    print(f"twin: stopped at t={report['sim_time_s']:.2f} s; report {out / 'report.json'}", file=sys.stderr)
+    log.info("stopped at t=%.2f s; report %s", report["sim_time_s"], out / "report.json")
     return 0
 
 
@@ -163,10 +172,11 @@ def main(argv: list[str] | None = None) -> int:
     serve.add_argument("--bridge-port", type=cli_args.port_or_zero, default=4560,
                        help="base UDP port; 0 lets the OS choose each port (default: %(default)s)")
     serve.add_argument("--ports-file", type=cli_args.output_file, help="write {robot id: port} as JSON here once bound")
-    serve.add_argument("--link-timeout-s", type=cli_args.positive_float, default=2.0,
-                       help="wall-clock silence after which a robot is declared disconnected (default: %(default)s)")
+    serve.add_argument("--wall-link-timeout-s", type=cli_args.positive_float, default=2.0,
+                       help="wall-clock silence [s] after which a robot is declared disconnected (default: %(default)s)")
     serve.add_argument("--wait-for-agents", action="store_true",
                        help="hold the clock at zero until every robot's agent has answered (reproducible runs)")
+    cli_args.old_spelling(serve, "--link-timeout-s", "--wall-link-timeout-s")
     serve.set_defaults(func=cmd_serve)
     sub.add_parser("drive", help="drive one robot over the bridge with the scripted driver (a stand-in agent)",
                    add_help=False)
@@ -174,6 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     scen.add_argument("scenario", help="file, shipped name or random:SEED[:ROBOTS]")
     scen.add_argument("--show", action="store_true", help="print the occupancy grid (C charger, T task, digits robots)")
     scen.add_argument("--dump", type=cli_args.output_file, help="write the scenario as YAML (e.g. to save a generated one)")
+    logs.add_argument(scen)
     scen.set_defaults(func=cmd_scenario)
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["drive"]:
@@ -181,10 +192,11 @@ def main(argv: list[str] | None = None) -> int:
 
         return drive_main(argv[1:])
     args = parser.parse_args(argv)
+    logs.setup(args.log_level)
     try:
         return args.func(args)
     except EpuckFleetError as error:
-        print(f"error: {error}", file=sys.stderr)
+        log.error("error: %s", error)
         return 2
 
 

@@ -17,9 +17,9 @@ message re-joins it. A tick whose answer is missing is re-sent every
 from __future__ import annotations
 
 import json
+import logging
 import math
 import select
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,6 +31,8 @@ from models.constants import EPUCK
 from models.bridge import TWIN_COMPONENT, TickSensors, encode_tick, wheel_speeds_from
 from models.mavlink_io import MavCodec, UdpEndpoint, UdpUrl, mavlink
 from twin.world import World
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -66,7 +68,7 @@ class LockstepBridge:
                  say: Callable[[str], None] | None = None) -> None:
         self.world = world
         self.config = config or BridgeConfig()
-        self.say = say or (lambda text: print(f"twin: {text}", file=sys.stderr, flush=True))
+        self.say = say or log.info  # what happens to the links: joins, losses, a wrong system id
         self.links: dict[int, _Link] = {}
         self._closed = False
         try:

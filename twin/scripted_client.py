@@ -9,15 +9,19 @@ frames. Used by the benchmarks and the lockstep tests.
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 import time
 
 import numpy as np
 
+from models import cli_args, logs
 from models.bridge import BridgeClient
 from models.errors import EpuckFleetError
 from models.scenario import load_scenario
 from twin.scripted import ScriptedDriver, assign_round_robin
+
+log = logging.getLogger(__name__)
 
 
 def drive(scenario_spec: str, robot_id: int, url: str, max_idle_s: float = 10.0, decode_images: bool = True,
@@ -62,16 +66,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scenario", required=True, help="the same scenario the twin serves")
     parser.add_argument("--id", type=int, required=True, help="robot id (MAVLink system id)")
     parser.add_argument("--bridge", required=True, help="the twin's port for this robot, e.g. udpout:127.0.0.1:4560")
-    parser.add_argument("--max-idle-s", type=float, default=10.0, help="exit after this long without a tick (default: %(default)s)")
-    parser.add_argument("--stop-after-s", type=float, default=None, help="exit at this simulated time")
-    parser.add_argument("--silent-after-s", type=float, default=None, help="stop answering at this simulated time (tests)")
+    parser.add_argument("--wall-max-idle-s", type=float, default=10.0,
+                        help="exit after this many wall-clock seconds without a tick (default: %(default)s)")
+    parser.add_argument("--sim-stop-after-s", type=float, default=None, help="exit at this simulated time [s]")
+    parser.add_argument("--sim-silent-after-s", type=float, default=None,
+                        help="stop answering at this simulated time [s] (tests)")
     parser.add_argument("--no-decode", action="store_true", help="do not decode camera JPEGs")
+    logs.add_argument(parser)
+    cli_args.old_spelling(parser, "--max-idle-s", "--wall-max-idle-s")
+    cli_args.old_spelling(parser, "--stop-after-s", "--sim-stop-after-s")
+    cli_args.old_spelling(parser, "--silent-after-s", "--sim-silent-after-s")
     args = parser.parse_args(argv)
+    logs.setup(args.log_level)
     try:
-        counts = drive(args.scenario, args.id, args.bridge, args.max_idle_s, not args.no_decode,
-                       args.stop_after_s, args.silent_after_s)
+        counts = drive(args.scenario, args.id, args.bridge, args.wall_max_idle_s, not args.no_decode,
+                       args.sim_stop_after_s, args.sim_silent_after_s)
     except EpuckFleetError as error:
-        print(f"error: {error}", file=sys.stderr)
+        log.error("error: %s", error)
         return 2
     print(" ".join(f"{k}={v}" for k, v in counts.items()), flush=True)
     return 0

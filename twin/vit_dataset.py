@@ -41,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
+from models import logs
 from models.constants import EPUCK
 from models.errors import ScenarioError
 from models.scenario import Scenario, load_document
@@ -245,7 +246,9 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--poses-per-layout", type=int, default=24, help="camera poses rendered per layout")
     parser.add_argument("--seed", type=int, default=0, help="seed of the layouts and poses")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    logs.add_argument(parser)
     args = parser.parse_args(argv)
+    logs.setup(args.log_level)
     for name in ("train_layouts", "val_layouts", "test_layouts", "poses_per_layout"):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be >= 1")

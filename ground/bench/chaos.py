@@ -256,8 +256,8 @@ def _ground_kill_run(seed: int, out: Path, robots: int, tasks: int | None) -> Ru
     run = Run("ground_kill", seed, tasks_total=len(scenario.tasks), out=str(out))
     port = _free_base_port(1)
     command = [sys.executable, "-m", "ground", "run", "--scenario", str(scenario_path), "--key", str(key_path),
-               "--host", "127.0.0.1", "--port", str(port), "--robots", ",".join(map(str, robot_ids)),
-               "--out", str(ground_out), "--timeout-s", str(RUN_WALL_LIMIT_S)]
+               "--host", "127.0.0.1", "--port", str(port), "--robot-ids", ",".join(map(str, robot_ids)),
+               "--out", str(ground_out), "--wall-timeout-s", str(RUN_WALL_LIMIT_S)]
     procs = FleetProcesses(str(scenario_path), robot_ids, port, key_path, out, twin_args=["--seed", str(seed)],
                            agent_args={rid: ["--join-when-armed"] for rid in robot_ids})
     ground = None

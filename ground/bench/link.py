@@ -60,7 +60,7 @@ def _agents(count: int, port: int, key_path: Path, hz: float | None, duration_s:
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     scenario = _fleet_scenario(key_path.with_name(f"fleet{count}.yaml"), max(count, 1))
     command = [sys.executable, "-m", "agent", "--scenario", str(scenario), "--bridge", "none", "--gcs",
-               f"udpout:127.0.0.1:{port}", "--key", str(key_path), "--failsafe", "off", "--duration-s", str(duration_s)]
+               f"udpout:127.0.0.1:{port}", "--key", str(key_path), "--failsafe", "off", "--wall-duration-s", str(duration_s)]
     if hz:
         command += ["--telemetry-hz", str(hz)]
     return [subprocess.Popen(command + ["--id", str(i + 1)], env=env, stdout=subprocess.DEVNULL,

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import difflib
 import json
+import logging
 import string
 import sys
 from dataclasses import dataclass
@@ -26,6 +27,9 @@ from pathlib import Path
 from typing import Any
 
 from ground.errors import GroundError
+from models import logs
+
+log = logging.getLogger(__name__)
 
 BEGIN = "<!-- bench-report:begin -->"
 END = "<!-- bench-report:end -->"
@@ -263,14 +267,16 @@ def main(argv: list[str]) -> int:
                         help="the README whose table is regenerated (default: README.md)")
     parser.add_argument("--check", action="store_true",
                         help="change nothing; exit 1 (and show the difference) when the table is not what would be generated")
+    logs.add_argument(parser)
     args = parser.parse_args(argv)
+    logs.setup(args.log_level)
     try:
         text = args.readme.read_text()
     except OSError as error:
         raise BenchReportError(args.readme, f"cannot be read ({error.strerror or error})") from None
     measured, skipped = latest(args.runs)
     for line in skipped:
-        print(f"bench report: passed over {line}", file=sys.stderr)
+        log.warning("passed over %s", line)
     updated = with_table(args.readme, text, table(measured))
     used = ", ".join(f"{suite} <- {found.path.name}" for suite, found in sorted(measured.items())) or "no suite"
     if args.check:
@@ -280,7 +286,7 @@ def main(argv: list[str]) -> int:
         diff = difflib.unified_diff(text.splitlines(keepends=True), updated.splitlines(keepends=True),
                                     str(args.readme), f"{args.readme} (generated)")
         sys.stdout.writelines(diff)
-        print(f"{args.readme}: the figure table is stale; run `python -m ground bench report` ({used})", file=sys.stderr)
+        log.error("%s: the figure table is stale; run `python -m ground bench report` (%s)", args.readme, used)
         return 1
     if updated != text:
         args.readme.write_text(updated)

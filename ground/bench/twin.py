@@ -85,7 +85,7 @@ def lockstep_rtf(robots: int, sim_s: float) -> tuple[float, float]:
         clients = [
             subprocess.Popen(
                 [sys.executable, "-m", "twin", "drive", "--scenario", spec, "--id", str(rid),
-                 "--bridge", f"udpout:127.0.0.1:{port}", "--max-idle-s", "5"],
+                 "--bridge", f"udpout:127.0.0.1:{port}", "--wall-max-idle-s", "5"],
                 env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
             )
             for rid, port in bridge.ports.items()

@@ -15,6 +15,7 @@ import math
 import numpy as np
 
 from ground.planners import PLANNERS
+from models import cli_args, logs
 from models.errors import NoPathError
 
 
@@ -53,11 +54,15 @@ def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="python -m ground planners", description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scenario", default="greenhouse", help="scenario name, path or random:<seed> (default greenhouse)")
-    parser.add_argument("--robot", type=int, default=0, help="index of the robot whose start is the start (default 0)")
+    parser.add_argument("--robot-index", type=int, default=0,
+                        help="0-based index, in file order, of the robot whose start is the start (default 0)")
     parser.add_argument("--connectivity", type=int, choices=(4, 8), default=4, help="grid moves (paper 2: 4)")
     parser.add_argument("--maps", type=int, default=0, help="average over this many generated maps random:200000.. instead")
     parser.add_argument("--seed", type=int, default=0, help="seed of the sampling planners")
+    logs.add_argument(parser)
+    cli_args.old_spelling(parser, "--robot", "--robot-index")
     args = parser.parse_args(argv)
+    logs.setup(args.log_level)
 
     if args.maps:
         ratios: dict[str, list] = {name: [] for name in PLANNERS}
@@ -85,7 +90,7 @@ def main(argv: list[str]) -> int:
 
     scenario = load_scenario(args.scenario)
     grid = scenario.grid
-    start = grid.cell_of(*scenario.robots[args.robot].start.xy)
+    start = grid.cell_of(*scenario.robots[args.robot_index].start.xy)
     goal = grid.cell_of(*scenario.chargers[0].pose.xy)
     rows = []
     for name, plan in PLANNERS.items():
@@ -95,7 +100,7 @@ def main(argv: list[str]) -> int:
         except NoPathError as error:
             rows.append([name, f"no path: {error}", math.nan, math.nan])
     rows += _learned_rows(scenario, start, goal, args.connectivity)
-    print(f"{scenario.name}: robot {scenario.robots[args.robot].id} at cell {start} -> charger at {goal}, "
+    print(f"{scenario.name}: robot {scenario.robots[args.robot_index].id} at cell {start} -> charger at {goal}, "
           f"{args.connectivity}-connected")
     print(f"  {'planner':<24} {'path cells':>10} {'length m':>9} {'search space':>12}")
     for name, moves, length, space in rows:

@@ -19,11 +19,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 from pathlib import Path
 
 from ground.replay.read import Recording, ReplayError, read_recordings, salvage_note
-from models import cli_args
+from models import cli_args, logs
+
+log = logging.getLogger(__name__)
 
 EPILOG = """examples (the twin writes OUT/truth.mcap; an agent writes --log, default runs/agent-ID-TIME.mcap):
   python -m ground replay info runs/demo/twin/truth.mcap
@@ -39,7 +42,7 @@ def _salvage_report(recordings: list[Recording]) -> None:
     for rec in recordings:
         note = salvage_note(rec)
         if note:
-            print(f"warning: {note}", file=sys.stderr)
+            log.warning("%s", note)
 
 
 def _kib(n: int) -> str:
@@ -181,8 +184,9 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
 
-    def files(p):
+    def files(p):  # and --log-level: every action takes both
         p.add_argument("files", nargs="+", metavar="FILE.mcap", help="MCAP recordings (twin truth and/or agent logs)")
+        logs.add_argument(p)
 
     p = sub.add_parser("info", help="duration, topics, counts, rates, schemas, chunks, compression (like `mcap info`)",
                        description="Print what each file holds, like `mcap info`, from a linear read (so it also "
@@ -255,6 +259,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
+    logs.setup(args.log_level)
     return int(args.run(args) or 0)
 
 

@@ -9,6 +9,7 @@ frame costs one canvas draw.
 from __future__ import annotations
 
 import io
+import logging
 import math
 import sys
 from pathlib import Path
@@ -18,6 +19,8 @@ import numpy as np
 
 from ground.replay.read import Recording, ReplayError
 from ground.replay.tracks import Track, Tracks, unique_detections, yaw_of
+
+log = logging.getLogger(__name__)
 
 if TYPE_CHECKING:
     from models.scenario import Scenario
@@ -45,8 +48,8 @@ def resolve_scenario(recordings: list[Recording], override: str | None) -> "Scen
                 return load_scenario(candidate)
             except ScenarioError:
                 continue
-        print(f"warning: {rec.path}: scenario {name!r} ({source}) cannot be loaded here; "
-              "drawing the map from the recorded scene (pass --scenario to choose)", file=sys.stderr)
+        log.warning("%s: scenario %r (%s) cannot be loaded here; drawing the map from the recorded scene "
+                    "(pass --scenario to choose)", rec.path, name, source)
     return None
 
 
@@ -228,7 +231,7 @@ def video(tracks: Tracks, scenario: "Scenario | None", out: Path, fps: float, sp
     n_frames = max(2, int(math.ceil(duration_s / speed * fps)) + 1)
     cams = list(tracks.camera) if camera else []
     if camera and not cams:
-        print("warning: --camera: no foxglove.CompressedImage frames in these files; drawing the map only", file=sys.stderr)
+        log.warning("--camera: no foxglove.CompressedImage frames in these files; drawing the map only")
     width_in = size_px / 100 * (1 + 0.5 * min(len(cams), 1))
     fig = plt.figure(figsize=(width_in, size_px / 100), dpi=100)
     if cams:

@@ -10,14 +10,16 @@ gets the file's stem in front, so each robot keeps its own channel.
 
 from __future__ import annotations
 
+import logging
 import math
-import sys
 import threading
 import time
 from typing import Callable
 
 from ground.replay.read import Recording, ReplayError, merged_messages
 from ground.replay.stream import parse_rate
+
+log = logging.getLogger(__name__)
 
 HOST = "127.0.0.1"  # never exposed beyond this machine
 SUBSCRIBE_GRACE_S = 0.5
@@ -77,7 +79,7 @@ def serve(recordings: list[Recording], port: int = 8765, rate: str = "1x", wait_
         if on_ready:
             on_ready(server.port)
         if wait_for_client:
-            print("waiting for a client to subscribe (Ctrl-C to stop)")
+            log.info("waiting for a client to subscribe (Ctrl-C to stop)")
             while not subscribed.wait(0.1):
                 if stop.is_set():
                     return 0
@@ -95,8 +97,7 @@ def serve(recordings: list[Recording], port: int = 8765, rate: str = "1x", wait_
                 channels[(m.source, m.topic)].log(m.data, log_time=m.log_time_ns)
             if not loop:
                 break
-        print(f"played {len(messages)} messages" + ("" if exit_at_end else "; serving the last state until Ctrl-C"),
-              file=sys.stderr)
+        log.info("played %d messages%s", len(messages), "" if exit_at_end else "; serving the last state until Ctrl-C")
         while not exit_at_end and not stop.wait(0.2):
             pass
     finally:

@@ -11,6 +11,7 @@ time (``max``: no waiting).
 
 from __future__ import annotations
 
+import logging
 import math
 import re
 import sys
@@ -22,6 +23,8 @@ from typing import TYPE_CHECKING, Callable
 from models.fleet import AGENT_COMPONENT_ID
 from models.mavlink_io import MavCodec, UdpEndpoint, mavlink, parse_url
 from ground.replay.read import LoggedMessage, Recording, ReplayError, merged_messages
+
+log = logging.getLogger(__name__)
 
 if TYPE_CHECKING:
     from models.signing import SigningKey
@@ -151,8 +154,7 @@ def stream_telemetry(recordings: list[Recording], to_url: str, rate: float, key:
 def load_key(path: str | Path | None, allow_open: bool = False) -> "SigningKey | None":
     """The key to sign with (one open to group or others only with ``allow_open``), or None with a warning."""
     if not path:
-        print("warning: no --key: the telemetry is re-sent UNSIGNED; a GCS that requires signing will drop it",
-              file=sys.stderr)
+        log.warning("no --key: the telemetry is re-sent UNSIGNED; a GCS that requires signing will drop it")
         return None
     from models.signing import SigningKey
 

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from models import cli_args, logs
 from models.constants import EPUCK
 from models.scenario import Scenario, load_document
 
@@ -133,12 +134,17 @@ def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="python -m ground calibrate-energy", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, help="write the fitted model as JSON here")
-    parser.add_argument("--seconds", type=float, default=4.0, help="length of the longer runs [s]")
-    parser.add_argument("--wheel-fraction", type=float, default=CRUISE_WHEEL_FRACTION,
-                        help="wheel speed as a fraction of the motor limit (default %(default)s)")
+    parser.add_argument("--sim-duration-s", type=float, default=4.0,
+                        help="simulated length of the longer runs [s] (default %(default)s)")
+    parser.add_argument("--wheel-frac", type=float, default=CRUISE_WHEEL_FRACTION,
+                        help="wheel speed as a fraction of the motor limit, 0..1 (default %(default)s)")
+    logs.add_argument(parser)
+    cli_args.old_spelling(parser, "--seconds", "--sim-duration-s")
+    cli_args.old_spelling(parser, "--wheel-fraction", "--wheel-frac")
     args = parser.parse_args(argv)
-    model, runs = calibrate(args.seconds, args.wheel_fraction)
-    analytic = EnergyModel.from_constants(wheel_fraction=args.wheel_fraction)
+    logs.setup(args.log_level)
+    model, runs = calibrate(args.sim_duration_s, args.wheel_frac)
+    analytic = EnergyModel.from_constants(wheel_fraction=args.wheel_frac)
     print(f"{'run':<9} {'energy J':>9} {'metres':>7} {'radians':>8} {'seconds':>8}")
     for r in runs:
         print(f"{r.kind:<9} {r.energy_j:9.3f} {r.distance_m:7.3f} {r.turn_rad:8.3f} {r.time_s:8.2f}")

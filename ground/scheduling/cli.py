@@ -13,6 +13,7 @@ import json
 from dataclasses import asdict
 from pathlib import Path
 
+from models import cli_args, logs
 from models.scenario import load_scenario
 
 from ground.scheduling.algorithms import ALGORITHMS, DEFAULT_BUDGET, DEFAULT_POPULATION
@@ -32,22 +33,28 @@ def main(argv: list[str]) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scenario", default="warehouse", help="shipped name, path or random:<seed>[:<robots>]")
     parser.add_argument("--robots", type=int, help="use only the scenario's first N robots")
-    parser.add_argument("--algorithm", default="mopfoa", choices=sorted(ALGORITHMS))
+    parser.add_argument("--algorithm", default="mopfoa", choices=sorted(ALGORITHMS),
+                        help="MOPFOA or a baseline (default %(default)s)")
     parser.add_argument("--budget", type=int, default=DEFAULT_BUDGET, help="evaluations (default %(default)s)")
-    parser.add_argument("--population", type=int, default=DEFAULT_POPULATION)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--population", type=int, default=DEFAULT_POPULATION,
+                        help="size of the initial population (default %(default)s)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the initial population and the search (default %(default)s)")
     parser.add_argument("--weights", help="four weights for makespan,path,energy,idle (default: knee point)")
     parser.add_argument("--energy-model", type=Path, help="JSON from `python -m ground calibrate-energy`")
-    parser.add_argument("--reserve", type=float, default=RechargePolicy().reserve_frac, help="reserve state of charge [0-1]")
+    parser.add_argument("--reserve-frac", type=float, default=RechargePolicy().reserve_frac,
+                        help="reserve state of charge, 0..1 (default %(default)s)")
     parser.add_argument("--plot", type=Path, help="write the front as a PNG here")
     parser.add_argument("--missions", type=Path, help="write the chosen schedule's mission items as JSON here")
+    logs.add_argument(parser)
+    cli_args.old_spelling(parser, "--reserve", "--reserve-frac")
     args = parser.parse_args(argv)
+    logs.setup(args.log_level)
 
     scenario = load_scenario(args.scenario)
     if args.robots:
         scenario = scenario.with_robots(args.robots)
     energy = EnergyModel.load(args.energy_model) if args.energy_model else EnergyModel.from_constants()
-    policy = RechargePolicy(reserve_frac=args.reserve)
+    policy = RechargePolicy(reserve_frac=args.reserve_frac)
     inst = Instance.from_scenario(scenario, energy)
     X0 = initial_population(inst.n_var, args.population, args.seed)
     result = ALGORITHMS[args.algorithm](Evaluator(inst, policy, budget=args.budget), X0, args.budget, args.seed)

@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import logging
 import math
 import sys
 import time
@@ -36,7 +37,7 @@ from pathlib import Path
 
 import yaml
 
-from models import cli_args
+from models import cli_args, logs
 from models.fleet import AgentMode
 from models.scenario import load_scenario
 from models.signing import SigningKey
@@ -44,6 +45,8 @@ from models.signing import SigningKey
 from ground.station.fleet_link import FleetLink
 from ground.station.supervisor import FleetSupervisor, PlanFile, new_plan_file
 from ground.station.procs import FleetProcesses, ProcessError
+
+log = logging.getLogger(__name__)
 
 
 class FleetView:
@@ -122,8 +125,7 @@ def operate(link: FleetLink, plan: PlanFile, timeout_s: float, check=lambda: Non
                 return True
             flat = [rid for rid in robot_ids if rid in link.robots and link.status(rid).mode == AgentMode.DEPLETED]
             if flat:  # a robot must never run flat: no point going on
-                print(f"ground: robot{'s' if len(flat) > 1 else ''} {', '.join(map(str, flat))} ran flat; stopping",
-                      file=sys.stderr, flush=True)
+                log.error("robot%s %s ran flat; stopping", "s" if len(flat) > 1 else "", ", ".join(map(str, flat)))
                 return False
             time.sleep(0.1)
         return False
@@ -183,11 +185,12 @@ class DemoConfig:
     tasks: int | None = None  # only the scenario's first N tasks
     algorithm: str = "mopfoa"
     budget: int = 2000  # scheduler evaluations
-    timeout_s: float = 170.0  # wall-clock limit for the missions
+    timeout_s: float = 170.0  # [s] wall-clock limit for the missions
     plots: bool = True
     live_view: bool = True  # the fleet view (a live table on a terminal, lines otherwise)
     netem: str | None = None  # impairments of the fleet link, e.g. "drop=0.2,duplicate=0.05,reorder=0.05"
     reassign_after_s: float = 30.0  # a robot lost this long (wall clock) has its tasks dealt to the others
+    log_level: str = logs.DEFAULT_LEVEL  # passed on to the twin and the agents
 
 
 @dataclass
@@ -215,11 +218,11 @@ def run_demo(config: DemoConfig) -> DemoResult:
     key.save(key_path, overwrite=True)
     key = SigningKey.load(key_path)
     robot_ids = [r.id for r in scenario.robots]
-    print(f"demo: {scenario.name}, {len(robot_ids)} robots, {len(scenario.tasks)} tasks, run folder {out}, "
-          f"signing key {key.fingerprint()}", flush=True)
+    log.info("%s, %d robots, %d tasks, run folder %s, signing key %s", scenario.name, len(robot_ids),
+             len(scenario.tasks), out, key.fingerprint())
     plan = plan_fleet(scenario, config.algorithm, config.budget, config.seed)
     for line in plan.describe(scenario):
-        print("demo: " + line, flush=True)
+        log.info("%s", line)
     ok = False
     exit_code = 0
     error = ""
@@ -233,10 +236,10 @@ def run_demo(config: DemoConfig) -> DemoResult:
 
             proxy = NetemProxy(("127.0.0.1", link.port), impairment[0], impairment[1])
             gcs_port = proxy.port
-            print(f"demo: fleet link through the fault proxy on udp 127.0.0.1:{proxy.port}: {config.netem}", flush=True)
+            log.info("fleet link through the fault proxy on udp 127.0.0.1:%d: %s", proxy.port, config.netem)
         procs = FleetProcesses(str(scenario_path), robot_ids, gcs_port, key_path, out,
                                agent_args={rid: ["--join-when-armed"] for rid in robot_ids},
-                               twin_args=["--seed", str(config.seed)])
+                               twin_args=["--seed", str(config.seed)], log_level=config.log_level)
         view = None
         try:
             procs.start()
@@ -246,10 +249,10 @@ def run_demo(config: DemoConfig) -> DemoResult:
             ok = operate(link, plan_file, config.timeout_s, procs.check, view, config.reassign_after_s)
         except ProcessError as failure:
             error = str(failure)
-            print(f"demo: error: {failure}", file=sys.stderr, flush=True)
+            log.error("error: %s", failure)
             exit_code = 3
         except KeyboardInterrupt:
-            print("demo: interrupted; shutting down", file=sys.stderr)
+            log.warning("interrupted; shutting down")
             exit_code = 130
         finally:
             if view is not None:
@@ -259,7 +262,7 @@ def run_demo(config: DemoConfig) -> DemoResult:
                 (out / "netem.json").write_text(json.dumps(dataclasses.asdict(proxy.counters), indent=2) + "\n")
                 proxy.close()
     if report is None:
-        print(f"demo: the twin wrote no report; see {out / 'twin.log'}", file=sys.stderr)
+        log.error("the twin wrote no report; see %s", out / "twin.log")
         return DemoResult(exit_code or 3, out, None, error or "no twin report")
     wall = time.monotonic() - started
     truth = out / "twin" / "truth.mcap"
@@ -284,11 +287,11 @@ def run_demo(config: DemoConfig) -> DemoResult:
     if config.plots:
         print(f"summary {out / 'summary.json'}; plots {out / 'paths.png'}, {out / 'soc.png'}, {out / 'front.png'}")
     if not exit_code and summary["battery_depletions"]:
-        print(f"demo: {summary['battery_depletions']} battery depletion(s): a robot must never run flat", file=sys.stderr)
+        log.error("%d battery depletion(s): a robot must never run flat", summary["battery_depletions"])
         exit_code = 1
     if not exit_code and (not ok or summary["tasks_completed"] < summary["tasks_total"]):
-        print(f"demo: {summary['tasks_completed']} of {summary['tasks_total']} tasks done by the twin's account"
-              + ("" if ok else "; the missions did not finish in time"), file=sys.stderr)
+        log.error("%d of %d tasks done by the twin's account%s", summary["tasks_completed"], summary["tasks_total"],
+                  "" if ok else "; the missions did not finish in time")
         exit_code = 1
     return DemoResult(exit_code, out, summary, error)
 
@@ -318,11 +321,14 @@ def demo(argv: list[str]) -> int:
     parser.add_argument("--tasks", type=int, default=None, help="only the scenario's first N tasks (default: all)")
     parser.add_argument("--algorithm", default=defaults.algorithm, help="scheduler (default: %(default)s)")
     parser.add_argument("--budget", type=int, default=defaults.budget, help="scheduler evaluations (default: %(default)s)")
-    parser.add_argument("--timeout-s", type=float, default=defaults.timeout_s,
-                        help="wall-clock limit for the missions (default: %(default)s)")
+    parser.add_argument("--wall-timeout-s", type=float, default=defaults.timeout_s,
+                        help="wall-clock limit for the missions [s] (default: %(default)s)")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     _fault_options(parser)
+    logs.add_argument(parser)
+    cli_args.old_spelling(parser, "--timeout-s", "--wall-timeout-s")
     args = parser.parse_args(argv)
+    logs.setup(args.log_level)
     if args.robots < 1 or (args.tasks is not None and args.tasks < 1):
         parser.error("--robots and --tasks must be at least 1")
     _check_netem(parser, args.netem)
@@ -330,10 +336,11 @@ def demo(argv: list[str]) -> int:
 
     try:
         result = run_demo(DemoConfig(args.scenario, args.robots, args.seed, args.out, args.battery_wh, args.tasks,
-                                     args.algorithm, args.budget, args.timeout_s, plots=not args.no_plots,
-                                     netem=args.netem, reassign_after_s=args.reassign_after_s))
+                                     args.algorithm, args.budget, args.wall_timeout_s, plots=not args.no_plots,
+                                     netem=args.netem, reassign_after_s=args.wall_reassign_after_s,
+                                     log_level=args.log_level))
     except EpuckFleetError as error:
-        print(f"demo: error: {error}", file=sys.stderr)
+        log.error("error: %s", error)
         return 2
     return result.exit_code
 
@@ -343,9 +350,10 @@ def _fault_options(parser: argparse.ArgumentParser) -> None:
                         help="put the fault-injecting proxy on the fleet link, e.g. drop=0.2,duplicate=0.05,reorder=0.05 "
                              "(names: drop, duplicate, reorder, delay_ms, jitter_ms, corrupt, burst_enter, burst_exit, "
                              "reorder_ms, seed)")
-    parser.add_argument("--reassign-after-s", type=float, default=30.0,
+    parser.add_argument("--wall-reassign-after-s", type=float, default=30.0,
                         help="wall-clock seconds a robot may stay lost before its tasks not started yet go to the "
                              "others (default: %(default)s)")
+    cli_args.old_spelling(parser, "--reassign-after-s", "--wall-reassign-after-s")
 
 
 def _check_netem(parser: argparse.ArgumentParser, spec: str | None) -> None:
@@ -371,19 +379,24 @@ def run(argv: list[str]) -> int:
                         help="accept a key file that others may read (refused otherwise: chmod 600 it)")
     parser.add_argument("--host", default="0.0.0.0", help="address to listen on (default: %(default)s)")
     parser.add_argument("--port", type=cli_args.port, default=14550, help="GCS UDP port the agents send to (default: %(default)s)")
-    parser.add_argument("--robots", help="comma-separated robot ids to wait for (default: all in the scenario)")
+    parser.add_argument("--robot-ids", help="comma-separated robot ids to wait for, e.g. 1,2 (default: all in the scenario)")
     parser.add_argument("--algorithm", default="mopfoa", help="scheduler (default: %(default)s)")
     parser.add_argument("--budget", type=int, default=2000, help="scheduler evaluations (default: %(default)s)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the scheduler (default: %(default)s)")
     parser.add_argument("--out", type=Path, default=None,
                         help="run folder with the plan file; an existing plan there is re-attached to "
                              "(default: runs/ground-SCENARIO-TIME)")
-    parser.add_argument("--wait-s", type=float, default=120.0,
+    parser.add_argument("--wall-wait-s", type=float, default=120.0,
                         help="wall-clock seconds to wait for every robot to be heard (default: %(default)s)")
-    parser.add_argument("--timeout-s", type=float, default=600.0,
+    parser.add_argument("--wall-timeout-s", type=float, default=600.0,
                         help="wall-clock seconds for the missions to finish (default: %(default)s)")
     _fault_options(parser)
+    logs.add_argument(parser)
+    cli_args.old_spelling(parser, "--robots", "--robot-ids")
+    cli_args.old_spelling(parser, "--wait-s", "--wall-wait-s")
+    cli_args.old_spelling(parser, "--timeout-s", "--wall-timeout-s")
     args = parser.parse_args(argv)
+    logs.setup(args.log_level)
     _check_netem(parser, args.netem)
     from ground.station.dispatch import plan_fleet
     from ground.station.supervisor import PlanFileError
@@ -392,12 +405,12 @@ def run(argv: list[str]) -> int:
     key = load_key_or_insecure(args.key, args.insecure, "ground", allow_open=args.allow_open_key)
     scenario = load_scenario(args.scenario)
     try:
-        robot_ids = [int(r) for r in args.robots.split(",")] if args.robots else [r.id for r in scenario.robots]
+        robot_ids = [int(r) for r in args.robot_ids.split(",")] if args.robot_ids else [r.id for r in scenario.robots]
     except ValueError:
-        parser.error(f"--robots: {args.robots!r} is not a comma-separated list of robot ids")
+        parser.error(f"--robot-ids: {args.robot_ids!r} is not a comma-separated list of robot ids")
     unknown = sorted(set(robot_ids) - {r.id for r in scenario.robots})
     if unknown:
-        parser.error(f"--robots: {scenario.name} has no robot {', '.join(map(str, unknown))}")
+        parser.error(f"--robot-ids: {scenario.name} has no robot {', '.join(map(str, unknown))}")
     out = args.out or Path("runs") / f"ground-{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     out.mkdir(parents=True, exist_ok=True)
     plan_path = out / "plan.json"
@@ -405,21 +418,20 @@ def run(argv: list[str]) -> int:
         try:
             plan_file = PlanFile.load(plan_path, scenario.name)
         except PlanFileError as error:
-            print(f"ground: error: {error}", file=sys.stderr)
+            log.error("error: %s", error)
             return 2
         if sorted(plan_file.robots) != sorted(robot_ids):
-            print(f"ground: error: {plan_path} plans for robots {sorted(plan_file.robots)}, not {sorted(robot_ids)}",
-                  file=sys.stderr)
+            log.error("error: %s plans for robots %s, not %s", plan_path, sorted(plan_file.robots), sorted(robot_ids))
             return 2
         done = sum(p.passed for p in plan_file.robots.values())
         total = sum(len(p.items) for p in plan_file.robots.values())
-        print(f"ground: re-attaching with {plan_path}: {done}/{total} items behind the robots at the last save", flush=True)
+        log.info("re-attaching with %s: %d/%d items behind the robots at the last save", plan_path, done, total)
     else:
         # schedule for the robots that are there only (a twin started with --robots N runs the first N)
         scheduled = dataclasses.replace(scenario, robots=tuple(r for r in scenario.robots if r.id in robot_ids))
         plan = plan_fleet(scheduled, args.algorithm, args.budget, args.seed)
         for line in plan.describe(scheduled):
-            print("ground: " + line, flush=True)
+            log.info("%s", line)
         plan_file = new_plan_file(plan_path, scenario.name, plan, robot_ids, {"algorithm": plan.algorithm, "seed": args.seed})
         print(f"ground: plan written to {plan_path}", flush=True)
     proxy = None
@@ -432,19 +444,22 @@ def run(argv: list[str]) -> int:
     with FleetLink(key, host=host, port=port, origin=scenario.origin) as link:
         if args.netem:
             proxy = NetemProxy(("127.0.0.1", link.port), impairment, seed, listen=(args.host, args.port))
-            print(f"ground: fault proxy on udp {args.host}:{args.port} ({args.netem}) -> 127.0.0.1:{link.port}", flush=True)
-        print(f"ground: listening on udp {args.host}:{args.port}; waiting for robots {robot_ids}", flush=True)
-        link.on_event = lambda rid, text: print(f"ground: robot {rid}: {text}", file=sys.stderr, flush=True) \
-            if text.startswith(("lost", "found", "discovered")) else None
+            log.info("fault proxy on udp %s:%d (%s) -> 127.0.0.1:%d", args.host, args.port, args.netem, link.port)
+        log.info("listening on udp %s:%d; waiting for robots %s", args.host, args.port, robot_ids)
+        link.on_event = lambda rid, text: (log.warning if text.startswith("lost") else log.info)(
+            "robot %d: %s", rid, text) if text.startswith(("lost", "found", "discovered")) else None
         try:
-            link.wait_for_robots(robot_ids, timeout_s=args.wait_s)
-            ok = operate(link, plan_file, args.timeout_s, reassign_after_s=args.reassign_after_s,
+            link.wait_for_robots(robot_ids, timeout_s=args.wall_wait_s)
+            ok = operate(link, plan_file, args.wall_timeout_s, reassign_after_s=args.wall_reassign_after_s,
                          view=FleetView(link, robot_ids, {}, scenario))
         except KeyboardInterrupt:
-            print("ground: interrupted; the plan is kept in " + str(plan_path), file=sys.stderr)
+            log.warning("interrupted; the plan is kept in %s", plan_path)
             return 130
         finally:
             if proxy is not None:
                 proxy.close()
-    print("ground: every mission finished" if ok else "ground: timed out before every mission finished", flush=True)
+    if ok:
+        log.info("every mission finished")
+    else:
+        log.error("timed out before every mission finished")
     return 0 if ok else 1

@@ -21,10 +21,10 @@ wire mission item 0 is home, so item k of a plan here is item k + 1 there (``WIR
 
 from __future__ import annotations
 
+import logging
 import math
 import queue
 import select
-import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -37,6 +37,8 @@ from models.geo import GeoOrigin
 from models.mavlink_io import MavCodec, MissionCount, UdpEndpoint, UdpUrl, mavlink
 from models.mission_items import MissionItem
 from models.signing import SigningKey
+
+log = logging.getLogger(__name__)
 
 MISSION_TIMEOUT_S = 1.5
 ITEM_TIMEOUT_S = 0.25
@@ -228,8 +230,8 @@ class FleetLink:
                         except Exception as error:  # noqa: BLE001 - one odd message must not kill the link
                             self.stats.handler_errors += 1
                             if self.stats.handler_errors <= 5:
-                                print(f"fleet link: could not handle {message.get_type()} from "
-                                      f"{message.get_srcSystem()}: {type(error).__name__}: {error}", file=sys.stderr)
+                                log.warning("could not handle %s from %d: %s: %s", message.get_type(),
+                                            message.get_srcSystem(), type(error).__name__, error)
             if now >= next_heartbeat:
                 next_heartbeat = now + 1.0
                 if self._heartbeats_enabled.is_set():

@@ -11,10 +11,13 @@ from __future__ import annotations
 
 import argparse
 import getpass
+import logging
 import sys
 
-from models import cli_args
+from models import cli_args, logs
 from models.signing import SigningError, SigningKey
+
+log = logging.getLogger(__name__)
 
 _ASK = object()  # --passphrase given without TEXT: read it from the terminal or stdin
 
@@ -61,7 +64,9 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--passphrase", nargs="?", const=_ASK, default=None, metavar="TEXT",
                         help="derive the key from a passphrase (at least 8 characters) instead of drawing it at "
                              "random; put it after PATH; without TEXT it is read from the terminal or stdin")
+    logs.add_argument(parser)
     args = parser.parse_args(argv)
+    logs.setup(args.log_level)
     if args.path.exists() and not args.force:  # before asking for a passphrase that would be thrown away
         raise SigningError(f"{args.path}: already exists; refusing to overwrite a key (use --force)")
     if args.passphrase is None:
@@ -71,11 +76,11 @@ def main(argv: list[str]) -> int:
             passphrase = _read_passphrase()
         else:
             passphrase = args.passphrase
-            print("keygen: WARNING: a passphrase given on the command line lands in the shell history (and `ps`); "
-                  "use `--passphrase` alone to be asked for it", file=sys.stderr)
+            log.warning("a passphrase given on the command line lands in the shell history (and `ps`); "
+                        "use `--passphrase` alone to be asked for it")
         key = SigningKey.from_passphrase(passphrase)
         for caveat in _gcs_caveats(passphrase):
-            print(f"keygen: WARNING: passphrase: {caveat}", file=sys.stderr)
+            log.warning("passphrase: %s", caveat)
     key.save(args.path, overwrite=args.force)
     print(f"signing key written to {args.path} (mode 0600), fingerprint {key.fingerprint()}")
     if args.passphrase is not None:
@@ -89,8 +94,7 @@ def load_key_or_insecure(path: str | None, insecure: bool, who: str, allow_open:
     A key file that group or others may read is refused unless ``allow_open`` (``--allow-open-key``).
     """
     if insecure:
-        print(f"{who}: WARNING: --insecure: the fleet link is not signed; anyone on the network can command the fleet",
-              file=sys.stderr)
+        log.warning("%s: --insecure: the fleet link is not signed; anyone on the network can command the fleet", who)
         return None
     if not path:
         raise SigningError("a signing key is required: pass --key FILE (make one with `python -m ground keygen FILE`) "

@@ -17,15 +17,17 @@ from __future__ import annotations
 
 import argparse
 import heapq
+import logging
 import random
 import select
 import socket
-import sys
 import threading
 import time
 from dataclasses import dataclass, field
 
-from models import cli_args
+from models import cli_args, logs
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -204,23 +206,26 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--jitter-ms", type=cli_args.non_negative_float, default=0.0,
                         help="uniform jitter on the latency [ms]")
     parser.add_argument("--seed", type=int, default=0, help="seed of every random draw (default: %(default)s)")
-    parser.add_argument("--report-s", type=cli_args.positive_float, default=5.0, help="print counters this often [s]")
+    parser.add_argument("--wall-report-every-s", type=cli_args.positive_float, default=5.0,
+                        help="print the counters on stdout this often, in wall-clock seconds (default: %(default)s)")
+    logs.add_argument(parser)
+    cli_args.old_spelling(parser, "--report-s", "--wall-report-every-s")
     args = parser.parse_args(argv)
+    logs.setup(args.log_level)
     host, port = args.to  # resolved at parse time: a name that does not resolve is an error, not a silent drop
     impairment = Impairment(args.drop, args.duplicate, args.reorder, args.delay_ms, args.jitter_ms, args.corrupt,
                             args.burst_enter, args.burst_exit)
     try:
         proxy = NetemProxy((host, port), impairment, args.seed, ("127.0.0.1", args.listen))
     except OSError as error:
-        print(f"error: --listen {args.listen}: cannot bind 127.0.0.1:{args.listen}: {error.strerror or error}",
-              file=sys.stderr)
+        log.error("error: --listen %d: cannot bind 127.0.0.1:%d: %s", args.listen, args.listen, error.strerror or error)
         return 2
     with proxy:
         print(f"netem: 127.0.0.1:{proxy.port} -> {host}:{port} {impairment}", flush=True)
         try:
             while True:
-                time.sleep(args.report_s)
+                time.sleep(args.wall_report_every_s)
                 print(f"netem: up {proxy.counters.upstream}\nnetem: down {proxy.counters.downstream}", flush=True)
         except KeyboardInterrupt:
-            print("netem: stopped", file=sys.stderr)
+            log.info("stopped")
     return 0

@@ -2,7 +2,8 @@
 
 Used by the agent benchmark and the fleet demo: ``python -m twin serve`` with OS-chosen
 bridge ports (read back from its ports file), one ``python -m agent`` per robot pointed at
-its bridge port and at the ground's fleet-link port, logs to files in ``out_dir``.
+its bridge port and at the ground's fleet-link port, logs to files in ``out_dir``; the
+children log at ``log_level`` (their ``--log-level``).
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ class FleetProcesses:
     agent_args: dict[int, list[str]] = field(default_factory=dict)
     twin_args: list[str] = field(default_factory=list)
     bridge_port: int = 0  # base bridge port; 0 = OS-chosen (a twin restarted on fixed ports needs one)
+    log_level: str = "info"  # the children's --log-level (the demo passes its own on)
     twin: subprocess.Popen | None = None
     agent_commands: dict[int, list[str]] = field(default_factory=dict)
     twin_out: str = "twin"
@@ -67,7 +69,8 @@ class FleetProcesses:
         self.twin = subprocess.Popen(
             [sys.executable, "-m", "twin", "serve", "--scenario", self.scenario, "--bridge-port", str(self.bridge_port),
              "--ports-file", str(ports), *(["--wait-for-agents"] if wait_for_agents else []),
-             "--out", str(self.out_dir / out_name), "--speed", str(self.speed), "--link-timeout-s", "10", *self.twin_args],
+             "--out", str(self.out_dir / out_name), "--speed", str(self.speed), "--wall-link-timeout-s", "10",
+             "--log-level", self.log_level, *self.twin_args],
             cwd=ROOT, env=self._env(), stdout=subprocess.DEVNULL, stderr=self._log(f"{out_name}.log"),
             preexec_fn=_die_with_parent)
         deadline = time.monotonic() + timeout_s
@@ -109,7 +112,8 @@ class FleetProcesses:
         for rid in self.robot_ids:
             command = [sys.executable, "-m", "agent", "--id", str(rid), "--scenario", self.scenario,
                        "--bridge", f"udpout:127.0.0.1:{port_map[str(rid)]}", "--gcs", f"udpout:127.0.0.1:{self.gcs_port}",
-                       "--log", str(self.out_dir / f"agent-{rid}.mcap"), "--stats", str(self.out_dir / f"agent-{rid}.json")]
+                       "--log", str(self.out_dir / f"agent-{rid}.mcap"), "--stats", str(self.out_dir / f"agent-{rid}.json"),
+                       "--log-level", self.log_level]
             command += ["--key", str(self.key_path)] if self.key_path else ["--insecure"]
             command += self.agent_args.get(rid, [])
             self.agent_commands[rid] = command

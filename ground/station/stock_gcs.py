@@ -441,7 +441,7 @@ def waypoints_main(argv: list[str]) -> int:
     """``python -m ground waypoints``: a QGC WPL 110 mission file for a stock GCS from arena points."""
     import argparse
 
-    from models import cli_args
+    from models import cli_args, logs
     from models.mission_items import MissionItem, check_item
     from models.mavlink_io import mavlink
     from models.scenario import load_scenario
@@ -454,25 +454,28 @@ def waypoints_main(argv: list[str]) -> int:
                     "MAV_FRAME_GLOBAL_RELATIVE_ALT. Each point is checked as the agent will check it.")
     parser.add_argument("points", nargs="+", metavar="X,Y", help="world x (east) and y (north) [m] of each waypoint")
     parser.add_argument("--scenario", default="warehouse", help="scenario file or shipped name (default: %(default)s)")
-    parser.add_argument("--robot", type=cli_args.int_range(1, 250, "robot id"), default=1,
+    parser.add_argument("--robot-id", type=cli_args.int_range(1, 250, "robot id"), default=1,
                         help="whose home charger is item 0, and from whose start the points must be reachable "
                              "(default: %(default)s)")
     parser.add_argument("--out", "-o", type=cli_args.output_file, required=True, help="the waypoint file to write")
+    logs.add_argument(parser)
+    cli_args.old_spelling(parser, "--robot", "--robot-id")
     args = parser.parse_args(argv)
+    logs.setup(args.log_level)
     scenario = load_scenario(args.scenario)
-    if args.robot not in [r.id for r in scenario.robots]:
-        parser.error(f"robot {args.robot} is not in scenario {scenario.name}")
+    if args.robot_id not in [r.id for r in scenario.robots]:
+        parser.error(f"robot {args.robot_id} is not in scenario {scenario.name}")
     points = []
     for i, text in enumerate(args.points):
         try:
             x, y = (float(v) for v in text.split(","))
         except ValueError:
             parser.error(f"point {i + 1} {text!r}: expected X,Y in metres, e.g. 0.4,0.3")
-        result, reason = check_item(MissionItem.waypoint(x, y), scenario, args.robot)
+        result, reason = check_item(MissionItem.waypoint(x, y), scenario, args.robot_id)
         if result != mavlink.MAV_MISSION_ACCEPTED:
             parser.error(f"point {i + 1} {text!r}: {reason}")
         points.append((x, y))
-    write_waypoint_file(Path(args.out), scenario, args.robot, points)
+    write_waypoint_file(Path(args.out), scenario, args.robot_id, points)
     origin = scenario.origin
     print(f"{args.out}: home + {len(points)} waypoints on the map of {scenario.name} (origin {origin.lat_deg:.6f}, "
           f"{origin.lon_deg:.6f}); in MAVProxy: wp load {args.out}")

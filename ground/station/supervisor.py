@@ -39,9 +39,9 @@ re-planning is the scheduler's business (MOPFOA on what is left).
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
-import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -51,6 +51,8 @@ from models.mavlink_io import mavlink
 from models.mission_items import MissionItem
 
 from ground.station.fleet_link import FleetLink, FleetLinkError
+
+log = logging.getLogger(__name__)
 
 PLAN_VERSION = 1
 # PAUSED: an operator pressed HOLD on some GCS; the supervisor leaves the robot to them until it is resumed.
@@ -132,7 +134,7 @@ class FleetSupervisor:
         self.link = link
         self.plan = plan
         self.reassign_after_s = reassign_after_s
-        self.say = say or (lambda text: print(f"ground: {text}", file=sys.stderr, flush=True))
+        self.say = say or log.info  # what it does to the fleet: uploads, arming, losses, reassignments
         self._acted_s: dict[int, float] = {rid: -math.inf for rid in plan.robots}
         self._lost_told: dict[int, bool] = {rid: False for rid in plan.robots}
         self._armed_once: set[int] = set()

@@ -46,7 +46,7 @@ class Fleet:
         ports = tmp_path / "ports.json"
         self.twin = subprocess.Popen(
             [sys.executable, "-m", "twin", "serve", "--scenario", str(scenario), "--bridge-port", "0", "--ports-file",
-             str(ports), "--wait-for-agents", "--out", str(self.out), "--speed", str(speed), "--link-timeout-s", "10"],
+             str(ports), "--wait-for-agents", "--out", str(self.out), "--speed", str(speed), "--wall-link-timeout-s", "10"],
             cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=open(tmp_path / "twin.log", "w"))
         deadline = time.monotonic() + 60
         while not ports.exists() and time.monotonic() < deadline:
@@ -88,7 +88,7 @@ class Fleet:
         self.out = self.tmp / out_name
         self.twin = subprocess.Popen(
             [sys.executable, "-m", "twin", "serve", "--scenario", str(self.scenario), "--bridge-port", str(port),
-             "--out", str(self.out), "--speed", "0", "--link-timeout-s", "10"],
+             "--out", str(self.out), "--speed", "0", "--wall-link-timeout-s", "10"],
             cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=open(self.tmp / f"{out_name}.log", "w"))
 
     def kill_agent(self, robot_id: int) -> None:

@@ -66,7 +66,7 @@ def test_low_battery_charges_first_resumes_and_never_runs_flat(tmp_path, fleet_f
     robots = [{"id": 1, "start": {"x_m": 0.45, "y_m": 0.85}, "home_charger": "dock-west", "battery_wh": 0.2,
                "soc_frac": 0.2}]
     fleet = fleet_factory(scenario_file(tmp_path, people=[], robots=robots), [1],
-                          agent_args={1: {"charge-target": 0.7}})
+                          agent_args={1: {"charge-target-frac": 0.7}})
     items = [MissionItem.waypoint(2.6, 1.0), MissionItem.waypoint(2.6, 0.3), MissionItem.waypoint(0.5, 1.7)]
     fleet.ground.upload_mission(1, items)
     fleet.ground.arm(1)
@@ -106,7 +106,7 @@ def test_two_robots_swap_ends_of_a_corridor_without_colliding(tmp_path, fleet_fa
 
 def test_link_loss_with_return_brings_the_robot_to_its_charger(tmp_path, fleet_factory):
     fleet = fleet_factory(scenario_file(tmp_path, robot_count=1, people=[]), [1],
-                          agent_args={1: {"failsafe": "return", "failsafe-timeout-s": 1.0}}, speed=2.0)
+                          agent_args={1: {"failsafe": "return", "wall-failsafe-timeout-s": 1.0}}, speed=2.0)
     fleet.ground.upload_mission(1, [MissionItem.waypoint(2.0, 1.0, 60.0)])
     fleet.ground.arm(1)
     fleet.ground.start_mission(1)

@@ -87,8 +87,8 @@ def test_a_killed_ground_station_reattaches_and_nothing_is_done_twice(tmp_path, 
     fleet = fleet_factory(scenario_file(tmp_path, robot_count=2, people=[]), [1, 2], gcs_port=port)
     out = tmp_path / "ground"
     command = [sys.executable, "-m", "ground", "run", "--scenario", str(fleet.scenario), "--key", str(fleet.key_path),
-               "--host", "127.0.0.1", "--port", str(port), "--robots", "1,2", "--budget", "300", "--out", str(out),
-               "--timeout-s", "400"]
+               "--host", "127.0.0.1", "--port", str(port), "--robot-ids", "1,2", "--budget", "300", "--out", str(out),
+               "--wall-timeout-s", "400"]
     ground = subprocess.Popen(command, cwd=ROOT, env=ENV, stdout=open(tmp_path / "ground-1.log", "w"),
                               stderr=subprocess.STDOUT)
     try:
@@ -145,7 +145,7 @@ def test_the_twin_killed_and_restarted_is_reported_at_once_and_the_mission_goes_
 
 def test_an_agent_that_gives_up_on_its_bridge_exits_non_zero(tmp_path, fleet_factory):
     fleet = fleet_factory(scenario_file(tmp_path, robot_count=1, people=[]), [1],
-                          agent_args={1: {"bridge-timeout-s": 3}})
+                          agent_args={1: {"wall-bridge-timeout-s": 3}})
     fleet.twin.kill()
     assert fleet.agents[1].wait(timeout=60) == 4
     assert "no tick from" in fleet.agent_log(1)

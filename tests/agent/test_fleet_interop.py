@@ -22,7 +22,7 @@ def test_a_stock_pymavlink_gcs_uploads_arms_and_starts(tmp_path):
         port = int(gcs.stdout.readline())
         agent = subprocess.Popen(
             [sys.executable, "-m", "agent", "--id", "1", "--scenario", "warehouse", "--bridge", "none",
-             "--gcs", f"udpout:127.0.0.1:{port}", "--key", str(key), "--duration-s", "40"],
+             "--gcs", f"udpout:127.0.0.1:{port}", "--key", str(key), "--wall-duration-s", "40"],
             cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         out, err = gcs.communicate(timeout=60)
     finally:

@@ -196,7 +196,7 @@ def agent_process(gcs: Gcs, tmp: Path, gcs_port: int, *args: str) -> Iterator[su
         gcs.agent = subprocess.Popen(
             [sys.executable, "-m", "agent", "--id", str(ROBOT), "--scenario", "warehouse", "--bridge", "none",
              "--gcs", f"udpout:127.0.0.1:{gcs_port}", "--failsafe", "off", "--log", "none", "--params", "none",
-             "--state", "none", "--duration-s", "120", *args],
+             "--state", "none", "--wall-duration-s", "120", *args],
             cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=log)
     try:
         gcs.expect("HEARTBEAT", "from the agent after its start", timeout_s=STARTUP_TIMEOUT_S)

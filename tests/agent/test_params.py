@@ -343,7 +343,7 @@ def test_a_parameter_set_over_the_link_survives_an_agent_restart_and_a_flag_wins
             agent.send_signal(signal.SIGKILL)
             agent.wait(timeout=20)
             ground.robots.clear()
-            agent = start("--reserve", "0.2")
+            agent = start("--reserve-frac", "0.2")
             assert ground.get_param(1, "BATT_RESERVE") == 20.0  # the command line's explicit flag
             assert ground.get_param(1, "CRUISE_SPEED") == pytest.approx(0.07, abs=1e-6)  # the rest from the file
         finally:

@@ -66,7 +66,7 @@ def test_ground_run_attached_to_a_fleet_started_by_hand_finishes_every_task_as_t
     try:
         twin = start("twin", [sys.executable, "-m", "twin", "serve", "--scenario", str(scenario), "--robots", "2",
                               "--bridge-port", "0", "--ports-file", str(ports), "--out", str(twin_out), "--speed", "0",
-                              "--wait-for-agents", "--link-timeout-s", "10"])
+                              "--wait-for-agents", "--wall-link-timeout-s", "10"])
         deadline = time.monotonic() + 60
         while not ports.exists():
             assert twin.poll() is None and time.monotonic() < deadline, _tail(logs["twin"])
@@ -79,8 +79,8 @@ def test_ground_run_attached_to_a_fleet_started_by_hand_finishes_every_task_as_t
                                    "--log", str(tmp_path / f"agent-{rid}.mcap"), "--join-when-armed"])
         out = tmp_path / "ground"
         ground = start("ground", [sys.executable, "-m", "ground", "run", "--scenario", str(scenario),
-                                  "--robots", "1,2", "--key", str(key), "--host", "127.0.0.1", "--port", str(gcs_port),
-                                  "--budget", "300", "--out", str(out), "--wait-s", "60", "--timeout-s", "150"])
+                                  "--robot-ids", "1,2", "--key", str(key), "--host", "127.0.0.1", "--port", str(gcs_port),
+                                  "--budget", "300", "--out", str(out), "--wall-wait-s", "60", "--wall-timeout-s", "150"])
         try:
             code = ground.wait(timeout=240)
         except subprocess.TimeoutExpired:

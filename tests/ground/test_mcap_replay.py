@@ -35,7 +35,7 @@ ROOT = Path(__file__).resolve().parents[2]
 @pytest.fixture(scope="module")
 def truth(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("truth")
-    subprocess.run([sys.executable, "-m", "twin", "run", "--scenario", "greenhouse", "--duration-s", "20", "--out", str(out)],
+    subprocess.run([sys.executable, "-m", "twin", "run", "--scenario", "greenhouse", "--sim-duration-s", "20", "--out", str(out)],
                    cwd=ROOT, check=True, capture_output=True, env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=120)
     return out / "truth.mcap"
 

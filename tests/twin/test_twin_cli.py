@@ -34,7 +34,7 @@ def _topics(path: Path) -> dict[str, int]:
 
 def test_scripted_run_prints_a_report_and_writes_ground_truth(tmp_path):
     out = tmp_path / "run"
-    result = _python("-m", "twin", "run", "--scenario", "greenhouse", "--duration-s", "6", "--out", str(out))
+    result = _python("-m", "twin", "run", "--scenario", "greenhouse", "--sim-duration-s", "6", "--out", str(out))
     assert result.returncode == 0, result.stderr
     assert "tasks" in result.stdout and "real-time factor" in result.stdout
     report = json.loads((out / "report.json").read_text())
@@ -49,7 +49,7 @@ def test_serve_with_a_driver_process_in_lockstep(tmp_path):
     out = tmp_path / "serve"
     twin = subprocess.Popen(
         [sys.executable, "-m", "twin", "serve", "--scenario", "warehouse", "--robots", "1", "--bridge-port", "0",
-         "--ports-file", str(ports), "--duration-s", "3", "--wait-for-agents", "--out", str(out)],
+         "--ports-file", str(ports), "--sim-duration-s", "3", "--wait-for-agents", "--out", str(out)],
         cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     try:
@@ -58,7 +58,7 @@ def test_serve_with_a_driver_process_in_lockstep(tmp_path):
             time.sleep(0.1)
         port = json.loads(ports.read_text())["1"]
         drive = _python("-m", "twin", "drive", "--scenario", "warehouse", "--id", "1",
-                        "--bridge", f"udpout:127.0.0.1:{port}", "--max-idle-s", "3")
+                        "--bridge", f"udpout:127.0.0.1:{port}", "--wall-max-idle-s", "3")
         assert drive.returncode == 0, drive.stderr
         assert "frames=60" in drive.stdout  # 3 s at 20 Hz, every tick answered
         _, err = twin.communicate(timeout=60)
