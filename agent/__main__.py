@@ -108,8 +108,8 @@ def _probe(args, scenario) -> int:
         for _ in range(args.ticks):
             frame = client.recv_frame(args.wall_tick_timeout_s)
             if frame is None:
-                log.error("error: no tick from %s in %g s; is the twin serving %s and is this robot %d's port right?",
-                          args.bridge, args.wall_tick_timeout_s, scenario.name, args.id)
+                cli_args.print_error(f"no tick from {args.bridge} in {args.wall_tick_timeout_s:g} s; is the twin serving "
+                                     f"{scenario.name} and is this robot {args.id}'s port right?")
                 return 1
             ir = " ".join("  -- " if math.isinf(d) else f"{d * 100:4.1f}" for d in frame.ir_m)
             print(f"t={frame.time_usec / 1e6:8.2f} s  x={frame.x_m:6.3f} y={frame.y_m:6.3f} "
@@ -149,7 +149,7 @@ def _run(args, scenario) -> int:
         key = None
         log.warning("--insecure: the fleet link is not signed; anyone on the network can command this robot")
     elif not args.key:
-        log.error("error: --key FILE is required (make one with `python -m ground keygen FILE`), or pass --insecure")
+        cli_args.print_error("--key FILE is required (make one with `python -m ground keygen FILE`), or pass --insecure")
         return 2
     else:
         key = SigningKey.load(args.key, allow_open_permissions=args.allow_open_key)
@@ -206,12 +206,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         scenario = load_scenario(args.scenario)
         if args.id not in [r.id for r in scenario.robots]:
-            log.error("error: robot %d is not in scenario %s (robots: %s)", args.id, scenario.name,
-                      ", ".join(str(r.id) for r in scenario.robots))
+            cli_args.print_error(f"robot {args.id} is not in scenario {scenario.name} "
+                                 f"(robots: {', '.join(str(r.id) for r in scenario.robots)})")
             return 2
         return _probe(args, scenario) if args.probe else _run(args, scenario)
     except EpuckFleetError as error:
-        log.error("error: %s", error)
+        cli_args.print_error(error)
         return 2
 
 

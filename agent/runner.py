@@ -182,7 +182,7 @@ def run_agent(robot_id: int, scenario: Scenario, bridge_url: str, gcs_url: str, 
                                     "%g s)", robot_id, bridge_url, silent, bridge_timeout_s)
                         core.bridge_lost(silent, bridge_url)
                     if silent > bridge_timeout_s:
-                        log.error("agent %d: error: no tick from %s for %g s; is the twin (or the robot's driver) "
+                        log.error("agent %d: no tick from %s for %g s; is the twin (or the robot's driver) "
                                   "running? Exiting with %d", robot_id, bridge_url, bridge_timeout_s, EXIT_BRIDGE_LOST)
                         exit_code = EXIT_BRIDGE_LOST
                         break

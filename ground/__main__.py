@@ -20,7 +20,7 @@ import logging
 import sys
 from pathlib import Path
 
-from models import logs
+from models import cli_args, logs
 from models.errors import EpuckFleetError
 
 log = logging.getLogger("ground")  # run as `python -m ground`, __name__ is "__main__"
@@ -123,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
             return _bench(rest)
         return int(_load(SUBCOMMANDS[args.command][0])(rest) or 0)
     except EpuckFleetError as error:
-        log.error("error: %s", error)
+        cli_args.print_error(error)
         return 2
     except KeyboardInterrupt:
         log.warning("interrupted")

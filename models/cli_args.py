@@ -27,6 +27,9 @@ named (``tests/test_cli_conventions.py`` walks every parser and checks the rules
   (``models.logs``): diagnostics go to stderr through :mod:`logging`, results to stdout.
 - A renamed flag keeps its old spelling working through :func:`old_spelling`: hidden from
   ``--help``, it logs a one-line deprecation warning on stderr when used.
+- The one line a command exits on when it cannot do its job (a bad scenario, a missing key)
+  has argparse's form, ``error: REASON``, whatever found the problem (:func:`print_error`);
+  everything said before it goes through :mod:`logging`.
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ import argparse
 import logging
 import math
 import socket
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import TypeVar
@@ -249,3 +253,8 @@ def old_spelling(parser: argparse.ArgumentParser, old: str, new: str) -> None:
 def is_old_spelling(action: argparse.Action) -> bool:
     """Whether ``action`` is an old spelling kept by :func:`old_spelling` (for checkers of parsers)."""
     return isinstance(action, _OldSpelling)
+
+
+def print_error(reason: object) -> None:
+    """Print the line a command exits on, ``error: REASON``, on stderr: the form argparse's own errors have."""
+    print(f"error: {reason}", file=sys.stderr, flush=True)

@@ -54,7 +54,7 @@ def _build(args):
     try:
         width, height = (int(v) for v in args.camera_size_px.lower().split("x"))
     except ValueError:
-        log.error("error: --camera-size-px %r: expected WxH such as 52x39", args.camera_size_px)
+        cli_args.print_error(f"--camera-size-px {args.camera_size_px!r}: expected WxH such as 52x39")
         raise SystemExit(1) from None
     config = WorldConfig(physics_hz=args.physics_hz, control_hz=args.control_hz, camera_hz=args.camera_hz,
                          camera_width_px=width, camera_height_px=height, seed=args.seed, gui=args.gui)
@@ -196,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except EpuckFleetError as error:
-        log.error("error: %s", error)
+        cli_args.print_error(error)
         return 2
 
 

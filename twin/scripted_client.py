@@ -9,7 +9,6 @@ frames. Used by the benchmarks and the lockstep tests.
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
 import time
 
@@ -20,8 +19,6 @@ from models.bridge import BridgeClient
 from models.errors import EpuckFleetError
 from models.scenario import load_scenario
 from twin.scripted import ScriptedDriver, assign_round_robin
-
-log = logging.getLogger(__name__)
 
 
 def drive(scenario_spec: str, robot_id: int, url: str, max_idle_s: float = 10.0, decode_images: bool = True,
@@ -82,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
         counts = drive(args.scenario, args.id, args.bridge, args.wall_max_idle_s, not args.no_decode,
                        args.sim_stop_after_s, args.sim_silent_after_s)
     except EpuckFleetError as error:
-        log.error("error: %s", error)
+        cli_args.print_error(error)
         return 2
     print(" ".join(f"{k}={v}" for k, v in counts.items()), flush=True)
     return 0

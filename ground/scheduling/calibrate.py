@@ -1,6 +1,6 @@
 """Fit the scheduler's energy model by driving an e-puck in the pybullet twin.
 
-    python -m ground calibrate-energy --out energy.json [--seconds 4] [--wheel-fraction 0.8]
+    python -m ground calibrate-energy --out energy.json [--sim-duration-s 4] [--wheel-frac 0.8]
 
 In an empty arena one robot, camera streaming (as the agents run it), does three kinds of
 runs, each from rest: idling, driving straight with both wheels at ``wheel_fraction`` of

@@ -249,7 +249,7 @@ def run_demo(config: DemoConfig) -> DemoResult:
             ok = operate(link, plan_file, config.timeout_s, procs.check, view, config.reassign_after_s)
         except ProcessError as failure:
             error = str(failure)
-            log.error("error: %s", failure)
+            log.error("%s", failure)
             exit_code = 3
         except KeyboardInterrupt:
             log.warning("interrupted; shutting down")
@@ -340,7 +340,7 @@ def demo(argv: list[str]) -> int:
                                      netem=args.netem, reassign_after_s=args.wall_reassign_after_s,
                                      log_level=args.log_level))
     except EpuckFleetError as error:
-        log.error("error: %s", error)
+        cli_args.print_error(error)
         return 2
     return result.exit_code
 
@@ -418,10 +418,10 @@ def run(argv: list[str]) -> int:
         try:
             plan_file = PlanFile.load(plan_path, scenario.name)
         except PlanFileError as error:
-            log.error("error: %s", error)
+            cli_args.print_error(error)
             return 2
         if sorted(plan_file.robots) != sorted(robot_ids):
-            log.error("error: %s plans for robots %s, not %s", plan_path, sorted(plan_file.robots), sorted(robot_ids))
+            cli_args.print_error(f"{plan_path} plans for robots {sorted(plan_file.robots)}, not {sorted(robot_ids)}")
             return 2
         done = sum(p.passed for p in plan_file.robots.values())
         total = sum(len(p.items) for p in plan_file.robots.values())

@@ -218,7 +218,7 @@ def main(argv: list[str]) -> int:
     try:
         proxy = NetemProxy((host, port), impairment, args.seed, ("127.0.0.1", args.listen))
     except OSError as error:
-        log.error("error: --listen %d: cannot bind 127.0.0.1:%d: %s", args.listen, args.listen, error.strerror or error)
+        cli_args.print_error(f"--listen {args.listen}: cannot bind 127.0.0.1:{args.listen}: {error.strerror or error}")
         return 2
     with proxy:
         print(f"netem: 127.0.0.1:{proxy.port} -> {host}:{port} {impairment}", flush=True)
