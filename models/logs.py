@@ -32,14 +32,37 @@ def add_argument(parser: argparse.ArgumentParser, default: str = DEFAULT_LEVEL) 
                              "(default: %(default)s)")
 
 
-def setup(level: str = DEFAULT_LEVEL, stream: TextIO | None = None) -> None:
-    """Send the project's log records at ``level`` and above to ``stream`` (stderr).
+class _StderrHandler(logging.StreamHandler):
+    """Writes to whatever ``sys.stderr`` is when a record comes (pytest's capture, a redirect),
+    not to the stream that was current at set-up, which may be closed by then."""
 
-    Replaces the handlers a previous call installed, so calling it again (tests, a command
-    run in-process twice) changes the level instead of doubling every line.
+    def __init__(self) -> None:
+        super().__init__()
+
+    @property  # type: ignore[override]
+    def stream(self) -> TextIO:
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value: TextIO) -> None:
+        pass  # always sys.stderr
+
+
+def setup(level: str = DEFAULT_LEVEL, stream: TextIO | None = None) -> None:
+    """Send the project's log records at ``level`` and above to ``stream`` (default: stderr).
+
+    Replaces only the handler a previous call installed, so calling it again (tests, a
+    command run in-process twice) changes the level instead of doubling every line, and
+    handlers that others installed on the root logger (pytest's caplog) stay.
     """
     if level not in LEVELS:
         raise ValueError(f"log level {level!r} is not one of {', '.join(LEVELS)}")
-    handler = logging.StreamHandler(sys.stderr if stream is None else stream)
+    root = logging.getLogger()
+    for handler in list(root.handlers):
+        if getattr(handler, "_epuck_fleet", False):
+            root.removeHandler(handler)
+    handler = _StderrHandler() if stream is None else logging.StreamHandler(stream)
+    handler._epuck_fleet = True  # type: ignore[attr-defined]
     handler.setFormatter(logging.Formatter(FORMAT))
-    logging.basicConfig(level=getattr(logging, level.upper()), handlers=[handler], force=True)
+    root.addHandler(handler)
+    root.setLevel(getattr(logging, level.upper()))
