@@ -13,7 +13,7 @@ import ast
 import dataclasses
 import inspect
 import textwrap
-from typing import Any
+from typing import Any, Callable
 
 from models.errors import ConfigError
 
@@ -39,8 +39,14 @@ def _parse_bool(text: str) -> bool:
 
 
 def parse_config(cls: type, argv: list[str], prog: str, description: str,
-                 presets: dict[str, dict[str, Any]] | None = None) -> tuple[Any, str]:
-    """Parse ``argv`` into (an instance of dataclass ``cls``, the preset name or "")."""
+                 presets: dict[str, dict[str, Any]] | None = None,
+                 add_arguments: Callable[[argparse.ArgumentParser], None] | None = None,
+                 ) -> tuple[Any, str, dict[str, Any]]:
+    """Parse ``argv`` into (an instance of dataclass ``cls``, the preset name or "", the other options).
+
+    ``add_arguments(parser)`` may add options that are not fields of ``cls`` (``--log-level``);
+    their values come back in the third item, by ``dest``.
+    """
     presets = presets or {}
     docs = field_docs(cls)
     pre = argparse.ArgumentParser(add_help=False)
@@ -72,6 +78,10 @@ def parse_config(cls: type, argv: list[str], prog: str, description: str,
             kind = type(f.default) if f.default is not None else str
             parser.add_argument(flag, dest=f.name, default=default, type=kind, metavar=kind.__name__.upper(),
                                 help=help_text)
+    fields = {f.name for f in dataclasses.fields(cls)}
+    if add_arguments:
+        add_arguments(parser)
     args = vars(parser.parse_args(argv))
     args.pop("preset", None)
-    return cls(**args), known.preset
+    options = {k: args.pop(k) for k in list(args) if k not in fields}
+    return cls(**args), known.preset, options

@@ -31,7 +31,6 @@ Outputs go to ``out_dir/run_name/``: ``config.json``, ``episodes.csv``, ``evals.
 
 from __future__ import annotations
 
-import csv
 import importlib
 import json
 import sys
@@ -42,8 +41,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ground.training.config_cli import parse_config
 from ground.training.replay_buffer import ReplayBuffer, make_buffer
+from ground.training.skeleton import Best, RunDir, parse_command, progress_bar, pyplot, read_metrics, save_figure, seed_everything
 from models.errors import ConfigError
 
 
@@ -346,18 +345,13 @@ def train(config: Config, command: str | None = None) -> dict[str, Any]:
     if config.total_episodes <= 0 and config.total_timesteps <= 0:
         raise ConfigError("give a positive --total-timesteps or --total-episodes")
     import torch
-    from tqdm import tqdm
 
-    torch.set_num_threads(max(1, config.torch_threads))
-    torch.manual_seed(config.seed)
-    rng = np.random.default_rng(config.seed)
+    rng = seed_everything(config.seed, max(1, config.torch_threads))
     envs, eval_env, spec = make_envs(config)
     obs_dim, n_actions = check_spaces(envs)
     run_name = config.run_name or f"{config.algo}-{config.env_id.replace('/', '-')}-s{config.seed}"
-    run_dir = Path(config.out_dir) / run_name
-    run_dir.mkdir(parents=True, exist_ok=True)
     command = command or " ".join(["python -m ground train", *sys.argv[2:]])
-    (run_dir / "config.json").write_text(json.dumps({**asdict(config), "algo": config.algo, "command": command}, indent=2))
+    run_dir = RunDir(config.out_dir, run_name, config, algo=config.algo, command=command)
 
     learner = Learner(obs_dim, n_actions, hidden, config.learning_rate, config.gamma,
                       config.double, config.max_grad_norm)
@@ -367,14 +361,9 @@ def train(config: Config, command: str | None = None) -> dict[str, Any]:
     budget = config.total_episodes if by_episodes else config.total_timesteps
     q_fn = lambda x: learner.q(torch.as_tensor(x, dtype=torch.float32)).detach().numpy()  # noqa: E731
 
-    episodes_f = (run_dir / "episodes.csv").open("w", newline="")
-    evals_f = (run_dir / "evals.csv").open("w", newline="")
-    ep_writer = csv.writer(episodes_f)
-    ep_writer.writerow(["global_step", "episode", "episode_return", "length", "success"])
-    ev_fields = ["global_step", "episodes", "success_rate", "mean_return", "mean_length", "path_over_optimal",
-                 "optimal_rate", "epsilon", "beta", "loss", "wall_s"]
-    ev_writer = csv.DictWriter(evals_f, fieldnames=ev_fields, extrasaction="ignore")
-    ev_writer.writeheader()
+    episodes_csv = run_dir.csv("episodes.csv", ["global_step", "episode", "episode_return", "length", "success"])
+    evals_csv = run_dir.csv("evals.csv", ["global_step", "episodes", "success_rate", "mean_return", "mean_length",
+                                      "path_over_optimal", "optimal_rate", "epsilon", "beta", "loss", "wall_s"])
 
     obs, _ = envs.reset(seed=config.seed)
     ep_return = np.zeros(config.num_envs)
@@ -385,28 +374,25 @@ def train(config: Config, command: str | None = None) -> dict[str, Any]:
     next_eval = config.eval_every
     losses: list[float] = []
     evals: list[dict[str, Any]] = []
-    best: dict[str, Any] | None = None
+    best = Best()  # model.pt: the best evaluation by (success rate, -path over optimal)
     steps_to_threshold: int | None = None
     episodes_to_threshold: int | None = None
     start = time.time()
-    bar = tqdm(total=budget, unit="ep" if by_episodes else "step", disable=not config.progress,
-               desc=f"{config.algo} {config.env_id}", dynamic_ncols=True)
+    bar = progress_bar(budget, "ep" if by_episodes else "step", f"{config.algo} {config.env_id}", config.progress,
+                       dynamic_ncols=True)
 
     def run_eval() -> dict[str, Any]:
-        nonlocal best, steps_to_threshold, episodes_to_threshold
+        nonlocal steps_to_threshold, episodes_to_threshold
         result = evaluate(q_fn, eval_env, config.eval_seed)
         progress = (episodes if by_episodes else global_step) / budget
         row = {"global_step": global_step, "episodes": episodes, **result,
                "epsilon": linear_schedule(config.start_e, config.end_e, config.exploration_fraction, progress),
                "beta": linear_schedule(config.per_beta0, 1.0, 1.0, progress),
                "loss": float(np.mean(losses[-200:])) if losses else float("nan"), "wall_s": time.time() - start}
-        ev_writer.writerow(row)
-        evals_f.flush()
+        evals_csv.write(row)
         evals.append(row)
-        key = (result["success_rate"], -result.get("path_over_optimal", 0.0))
-        if best is None or key > best["key"]:
-            best = {"key": key, "row": row}
-            _save(run_dir / "model.pt", learner, spec, config, command, row)
+        if best.offer((result["success_rate"], -result.get("path_over_optimal", 0.0)), row):
+            run_dir.save("model.pt", _checkpoint(learner, spec, config, command, row))
         if steps_to_threshold is None and result["success_rate"] >= config.success_threshold:
             steps_to_threshold, episodes_to_threshold = global_step, episodes
         bar.set_postfix(success=f"{result['success_rate']:.2f}", ret=f"{result['mean_return']:.2f}")
@@ -431,7 +417,7 @@ def train(config: Config, command: str | None = None) -> dict[str, Any]:
         finished_now = 0
         for i in np.nonzero(done)[0]:
             ok = bool(info["is_success"][i]) if "is_success" in info else False
-            ep_writer.writerow([global_step, episodes, f"{ep_return[i]:.4f}", int(ep_length[i]), int(ok)])
+            episodes_csv.write([global_step, episodes, f"{ep_return[i]:.4f}", int(ep_length[i]), int(ok)])
             episodes += 1
             finished_now += 1
             ep_return[i] = 0.0
@@ -463,43 +449,36 @@ def train(config: Config, command: str | None = None) -> dict[str, Any]:
                 break
     final = run_eval()
     bar.close()
-    episodes_f.close()
-    evals_f.close()
-    _save(run_dir / "final.pt", learner, spec, config, command, final)
-    np.save(run_dir / "reference_obs.npy", reference_observations(eval_env, config.eval_seed))
+    episodes_csv.close()
+    evals_csv.close()
+    run_dir.save("final.pt", _checkpoint(learner, spec, config, command, final))
+    np.save(run_dir.path / "reference_obs.npy", reference_observations(eval_env, config.eval_seed))
     summary = {
         "algo": config.algo, "env_id": config.env_id, "seed": config.seed, "command": command,
         "global_steps": global_step, "episodes": episodes, "gradient_steps": learner.updates,
         "wall_s": time.time() - start, "steps_to_threshold": steps_to_threshold,
         "episodes_to_threshold": episodes_to_threshold, "success_threshold": config.success_threshold,
-        "final_eval": final, "best_eval": best["row"] if best else None, "run_dir": str(run_dir),
+        "final_eval": final, "best_eval": best.row, "run_dir": str(run_dir.path),
     }
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
+    run_dir.write_json("summary.json", summary, default=float)
     if config.plots:
-        plot_curves(run_dir)
+        plot_curves(run_dir.path)
     return summary
 
 
-def _save(path: Path, learner: Learner, spec: Any, config: Config, command: str, metrics: dict) -> None:
-    import torch
-
-    torch.save({
+def _checkpoint(learner: Learner, spec: Any, config: Config, command: str, metrics: dict) -> dict[str, Any]:
+    """What ``model.pt`` and ``final.pt`` hold: the Q-network, its observation spec, the run's config and metrics."""
+    return {
         "architecture": learner.q.architecture(), "state_dict": learner.q.state_dict(),
         "obs_spec": spec.to_dict() if spec is not None else None, "config": asdict(config),
         "algo": config.algo, "command": command, "seed": config.seed, "metrics": metrics,
-    }, path)
+    }
 
 
 def plot_curves(run_dir: Path) -> Path:
     """Training success and return (rolling over 100 episodes), evaluation success, loss -> curves.png."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    ep = np.genfromtxt(run_dir / "episodes.csv", delimiter=",", names=True)
-    ev = np.genfromtxt(run_dir / "evals.csv", delimiter=",", names=True)
-    ep, ev = np.atleast_1d(ep), np.atleast_1d(ev)
+    plt = pyplot()
+    ep, ev = read_metrics(run_dir / "episodes.csv"), read_metrics(run_dir / "evals.csv")
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
     window = 100
     if ep.size:
@@ -516,22 +495,17 @@ def plot_curves(run_dir: Path) -> Path:
     axes[1].set(xlabel="env steps", ylabel="episode return (rolling 100)")
     axes[2].set(xlabel="env steps", ylabel="TD loss (eq. 15, mean of last 200)", yscale="log")
     fig.suptitle(run_dir.name)
-    fig.tight_layout()
-    out = run_dir / "curves.png"
-    fig.savefig(out, dpi=90)
-    plt.close(fig)
-    return out
+    return save_figure(fig, run_dir / "curves.png")
 
 
 def main(argv: list[str]) -> int:
-    config, preset = parse_config(
+    config, command = parse_command(
         Config, argv, "python -m ground train",
         "Train a PDQN (Double DQN + prioritized replay, paper 000 eq. 9-15) or a plain DQN on a grid "
         "env or any Gymnasium env with a Box observation and Discrete actions. Writes metrics, "
         "curves and checkpoints to OUT_DIR/RUN_NAME; export with `python -m ground export`.",
         PRESETS,
     )
-    command = "python -m ground train " + " ".join(argv)
     summary = train(config, command)
     final = summary["final_eval"]
     print(f"{summary['algo']} on {summary['env_id']} seed {summary['seed']}: {summary['global_steps']} steps, "

@@ -48,7 +48,6 @@ machine, then ``flwr run``; see the README.
 
 from __future__ import annotations
 
-import json
 import pickle
 import time
 from dataclasses import asdict, dataclass
@@ -57,9 +56,9 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ground.training.config_cli import parse_config
 from ground.training.replay_buffer import ReplayBuffer
 from ground.training.dqn import Learner, evaluate, linear_schedule
+from ground.training.skeleton import RunDir, parse_command, progress_bar, pyplot, save_figure
 from models.errors import ConfigError
 
 
@@ -313,23 +312,20 @@ def run_flower(config: FedConfig, on_round: Any = None) -> list[np.ndarray]:
 def run(config: FedConfig, command: str = "") -> dict[str, Any]:
     """Train, test the global model after every round, save a checkpoint; returns the summary."""
     import torch
-    from tqdm import tqdm
 
     from models.networks import QNetwork
     from models.observation import paper2_spec
     from twin.gridenv import make_paper2_eval
 
-    torch.set_num_threads(1)
+    torch.set_num_threads(1)  # no global seed: the initial model and every client seed their own
     if config.engine not in ("inprocess", "flower"):
         raise ConfigError(f"--engine must be inprocess or flower, got {config.engine!r}")
-    run_dir = Path(config.out_dir) / (config.run_name or f"fedavg-{config.engine}-s{config.seed}")
-    run_dir.mkdir(parents=True, exist_ok=True)
     command = command or "python -m ground federated"
-    (run_dir / "config.json").write_text(json.dumps({**asdict(config), "command": command}, indent=2))
+    run_dir = RunDir(config.out_dir, config.run_name or f"fedavg-{config.engine}-s{config.seed}", config, command=command)
     test_env = make_paper2_eval(scenario=config.scenario)
     net = QNetwork(2, 4, config.hidden_sizes)
     rounds: list[dict[str, Any]] = []
-    bar = tqdm(total=config.rounds, unit="round", desc=f"FedAvg {config.engine}", disable=not config.progress)
+    bar = progress_bar(config.rounds, "round", f"FedAvg {config.engine}", config.progress)
     start = time.time()
 
     def on_round(rnd: int, params: list[np.ndarray], client_metrics: list[dict]) -> None:
@@ -346,29 +342,25 @@ def run(config: FedConfig, command: str = "") -> dict[str, Any]:
     set_parameters(net, params)
     final = rounds[-1] if rounds else {}
     spec = paper2_spec(*test_env.shape)
-    torch.save({"architecture": net.architecture(), "state_dict": net.state_dict(), "obs_spec": spec.to_dict(),
-                "config": asdict(config), "algo": "fedavg-dqn", "command": command, "seed": config.seed,
-                "metrics": {k: v for k, v in final.items() if k != "clients"}}, run_dir / "model.pt")
-    np.save(run_dir / "reference_obs.npy", test_env.reset(seed=0)[0][:8])
-    np.save(run_dir / "global_params.npy", np.concatenate([p.ravel() for p in params]))
-    (run_dir / "rounds.json").write_text(json.dumps(rounds, indent=1, default=float))
+    run_dir.save("model.pt", {"architecture": net.architecture(), "state_dict": net.state_dict(), "obs_spec": spec.to_dict(),
+                              "config": asdict(config), "algo": "fedavg-dqn", "command": command, "seed": config.seed,
+                              "metrics": {k: v for k, v in final.items() if k != "clients"}})
+    np.save(run_dir.path / "reference_obs.npy", test_env.reset(seed=0)[0][:8])
+    np.save(run_dir.path / "global_params.npy", np.concatenate([p.ravel() for p in params]))
+    run_dir.write_json("rounds.json", rounds, indent=1, default=float)
     summary = {"algo": "fedavg-dqn", "engine": config.engine, "seed": config.seed, "command": command,
                "rounds": config.rounds, "clients": config.clients, "wall_s": time.time() - start,
-               "final_eval": {k: v for k, v in final.items() if k != "clients"}, "run_dir": str(run_dir),
+               "final_eval": {k: v for k, v in final.items() if k != "clients"}, "run_dir": str(run_dir.path),
                "test": {"success_rate": final.get("success_rate"), "optimal_rate": final.get("optimal_rate")}}
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
-    _plot(run_dir, rounds)
+    run_dir.write_json("summary.json", summary, default=float)
+    _plot(run_dir.path, rounds)
     return summary
 
 
 def _plot(run_dir: Path, rounds: list[dict]) -> None:
     if not rounds:
         return
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
     x = [r["episodes_per_client"] for r in rounds]
     axes[0].plot(x, [r["success_rate"] for r in rounds], "o-", label="global model, test (all starts)")
@@ -379,20 +371,18 @@ def _plot(run_dir: Path, rounds: list[dict]) -> None:
     axes[1].set(xlabel="episodes per client", ylabel="mean episode return")
     axes[0].legend(fontsize=7)
     axes[1].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(run_dir / "curves.png", dpi=90)
-    plt.close(fig)
+    save_figure(fig, run_dir / "curves.png")
 
 
 def main(argv: list[str]) -> int:
-    config, _ = parse_config(
+    config, command = parse_command(
         FedConfig, argv, "python -m ground federated",
         "Federated DQN on the greenhouse (paper 001): each client trains on its own private part of the map with "
         "its own replay buffer; only parameters go to the server, which averages them weighted by samples "
         "(FedAvg). Engines: in-process (default) or Flower's offline simulation. Export the result with "
         "`python -m ground export --checkpoint RUN/model.pt --out models/onnx/NAME.onnx`.",
     )
-    summary = run(config, "python -m ground federated " + " ".join(argv))
+    summary = run(config, command)
     test = summary["final_eval"]
     print(f"FedAvg ({config.engine}, {config.clients} clients, {config.rounds} rounds) in {summary['wall_s']:.0f} s: "
           f"global model test success {test.get('success_rate', float('nan')):.3f}, "

@@ -39,7 +39,6 @@ evaluation), ``final.pt``, ``reference_obs.npy`` (observations for export parity
 
 from __future__ import annotations
 
-import csv
 import importlib
 import json
 import sys
@@ -50,7 +49,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ground.training.config_cli import parse_config
+from ground.training.skeleton import Best, RunDir, parse_command, progress_bar, pyplot, read_metrics, save_figure, seed_everything
 from models.errors import ConfigError
 
 
@@ -332,12 +331,7 @@ def _make_env(config: Config, kwargs: dict, seed: int) -> Any:
 
 def train(config: Config, command: str = "") -> dict:
     """Run one training; returns the summary (also written to ``summary.json``)."""
-    import torch
-    from tqdm import tqdm
-
-    torch.set_num_threads(config.threads)
-    torch.manual_seed(config.seed)
-    rng = np.random.default_rng(config.seed)
+    rng = seed_everything(config.seed, config.threads)
     kwargs = json.loads(config.env_kwargs)
     eval_kwargs = json.loads(config.eval_kwargs) or dict(kwargs)
     env = _make_env(config, kwargs, config.seed)
@@ -345,25 +339,19 @@ def train(config: Config, command: str = "") -> dict:
     sp = JointSpaces(env)
     learner = Learner(config, sp)
     replay = JointReplay(config.buffer_size, sp.n, sp.obs_dim, sp.act_dim, config.seed)
-    run_dir = Path(config.out_dir) / (config.run_name or f"{config.algo}_seed{config.seed}")
-    run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "config.json").write_text(json.dumps({**asdict(config), "command": command}, indent=2))
+    run_dir = RunDir(config.out_dir, config.run_name or f"{config.algo}_seed{config.seed}", config, command=command)
     spec = getattr(getattr(env, "unwrapped", env), "spec", None)
     spec_dict = spec.to_dict() if hasattr(spec, "to_dict") else None
-    ep_file = (run_dir / "episodes.csv").open("w", newline="")
-    ev_file = (run_dir / "evals.csv").open("w", newline="")
-    ep_writer = csv.writer(ep_file)
-    ep_writer.writerow(["step", "episode", "ep_return", "length", "reach_rate", "robot_collisions"])
-    ev_fields = ["step", "mean_return", "length", "reach_rate", "success", "robot_collisions", "obstacle_collisions",
-                 "time_to_goal_s", "energy_j", "critic_loss", "actor_loss", "wall_s"]
-    ev_writer = csv.DictWriter(ev_file, fieldnames=ev_fields, extrasaction="ignore")
-    ev_writer.writeheader()
+    episodes_csv = run_dir.csv("episodes.csv", ["step", "episode", "ep_return", "length", "reach_rate", "robot_collisions"])
+    evals_csv = run_dir.csv("evals.csv", ["step", "mean_return", "length", "reach_rate", "success", "robot_collisions",
+                                          "obstacle_collisions", "time_to_goal_s", "energy_j", "critic_loss",
+                                          "actor_loss", "wall_s"])
 
-    def save(path: Path, metrics: dict) -> None:
-        torch.save({"architecture": learner.actor.architecture(), "state_dict": learner.actor.state_dict(),
-                    "critic_architecture": learner.critic.architecture(), "critic_state_dict": learner.critic.state_dict(),
-                    "obs_spec": spec_dict, "algo": config.algo, "seed": config.seed, "config": asdict(config),
-                    "command": command, "metrics": metrics, "agents": sp.agents}, path)
+    def checkpoint(metrics: dict) -> dict:
+        return {"architecture": learner.actor.architecture(), "state_dict": learner.actor.state_dict(),
+                "critic_architecture": learner.critic.architecture(), "critic_state_dict": learner.critic.state_dict(),
+                "obs_spec": spec_dict, "algo": config.algo, "seed": config.seed, "config": asdict(config),
+                "command": command, "metrics": metrics, "agents": sp.agents}
 
     def score(ev: dict) -> float:
         return ev.get("reach_rate", 0.0) - 0.1 * ev.get("robot_collisions", 0.0) if "reach_rate" in ev else ev["mean_return"]
@@ -374,11 +362,10 @@ def train(config: Config, command: str = "") -> dict:
     ep_return = np.zeros(sp.n)
     episode = 0
     losses: dict[str, float] = {}
-    best = -np.inf
-    best_eval: dict = {}
+    best = Best(floor=-np.inf)  # model.pt: the best evaluation by score()
     last_eval: dict = {}
     reference: list[np.ndarray] = []
-    bar = tqdm(total=config.total_timesteps, unit="step", disable=not config.progress, desc=config.algo)
+    bar = progress_bar(config.total_timesteps, "step", config.algo, config.progress)
     noise_steps = max(1.0, config.noise_fraction * config.total_timesteps)
     for step in range(1, config.total_timesteps + 1):
         if step <= config.learning_starts:
@@ -400,7 +387,7 @@ def train(config: Config, command: str = "") -> dict:
             episode += 1
             info0 = infos.get(sp.agents[0], {})
             reach = float(np.mean([infos[a]["reached"] for a in sp.agents])) if "reached" in info0 else float("nan")
-            ep_writer.writerow([step, episode, float(ep_return.mean()), env.steps if hasattr(env, "steps") else "",
+            episodes_csv.write([step, episode, float(ep_return.mean()), env.steps if hasattr(env, "steps") else "",
                                 reach, info0.get("pair_collisions", "")])
             obs, _ = env.reset()
             joint = sp.stack_obs(obs)
@@ -410,37 +397,29 @@ def train(config: Config, command: str = "") -> dict:
         if (config.eval_every and step % config.eval_every == 0) or step == config.total_timesteps:
             ev = evaluate(eval_env, sp, learner.act, config.eval_episodes, config.eval_seed)
             last_eval = {"step": step, **ev, **losses, "wall_s": time.time() - start}
-            ev_writer.writerow(last_eval)
-            ev_file.flush()
-            if score(ev) > best:
-                best, best_eval = score(ev), dict(last_eval)
-                save(run_dir / "model.pt", last_eval)
+            evals_csv.write(last_eval)
+            if best.offer(score(ev), dict(last_eval)):
+                run_dir.save("model.pt", checkpoint(last_eval))
             bar.set_postfix({k: round(v, 3) for k, v in ev.items() if k in ("reach_rate", "robot_collisions", "mean_return")})
         bar.update(1)
     bar.close()
-    ep_file.close()
-    ev_file.close()
-    save(run_dir / "final.pt", last_eval)
+    episodes_csv.close()
+    evals_csv.close()
+    run_dir.save("final.pt", checkpoint(last_eval))
     ref = np.concatenate(reference or [joint]).astype(np.float32)
-    np.save(run_dir / "reference_obs.npy", ref[:16])
-    summary = {"algo": config.algo, "seed": config.seed, "final_eval": last_eval, "best_eval": best_eval,
+    np.save(run_dir.path / "reference_obs.npy", ref[:16])
+    summary = {"algo": config.algo, "seed": config.seed, "final_eval": last_eval, "best_eval": best.row or {},
                "episodes": episode, "global_steps": config.total_timesteps, "wall_s": time.time() - start,
                "critic_input_size": learner.critic_in, "n_agents": sp.n, "command": command}
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
-    plot_curves(run_dir)
+    run_dir.write_json("summary.json", summary, default=float)
+    plot_curves(run_dir.path)
     return summary
 
 
 def plot_curves(run_dir: Path) -> None:
     """``curves.png``: training returns and the evaluations' reach rate and collisions."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    ep = np.genfromtxt(run_dir / "episodes.csv", delimiter=",", names=True)
-    ev = np.genfromtxt(run_dir / "evals.csv", delimiter=",", names=True)
-    ep, ev = np.atleast_1d(ep), np.atleast_1d(ev)
+    plt = pyplot()
+    ep, ev = read_metrics(run_dir / "episodes.csv"), read_metrics(run_dir / "evals.csv")
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
     if ep.size:
         axes[0].plot(ep["step"], ep["ep_return"], ".", ms=2, alpha=0.4)
@@ -458,20 +437,17 @@ def plot_curves(run_dir: Path) -> None:
         axes[2].set(title="collisions", xlabel="joint steps")
         axes[2].legend()
     fig.suptitle(run_dir.name)
-    fig.tight_layout()
-    fig.savefig(run_dir / "curves.png", dpi=90)
-    plt.close(fig)
+    save_figure(fig, run_dir / "curves.png")
 
 
 def main(argv: list[str]) -> int:
-    config, _ = parse_config(
+    config, command = parse_command(
         Config, argv, prog="python -m ground train-maddpg",
         description="Train MADDPG (centralised critics over all observations and actions, paper eq. 18) or "
                     "independent DDPG (--algo ddpg) on a PettingZoo Parallel env with Box spaces; default: our "
                     "multi-robot e-puck env (crossing and corridor-swap layouts). Writes metrics CSVs, curves.png "
                     "and checkpoints for `python -m ground export-actor`.",
     )
-    command = "python -m ground train-maddpg " + " ".join(argv)
     summary = train(config, command=command.strip())
     best = summary["best_eval"]
     print(f"{config.algo} seed {config.seed}: best eval at step {best.get('step')}: "

@@ -30,8 +30,6 @@ distance-bin matrix), ``model.pt``, ``reference_frames.npy`` (for export parity)
 
 from __future__ import annotations
 
-import csv
-import json
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -39,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ground.training.config_cli import parse_config
+from ground.training.skeleton import Best, RunDir, parse_command, progress_bar, pyplot, read_metrics, save_figure, seed_everything
 from models.errors import ConfigError
 
 
@@ -163,22 +161,17 @@ def augment_batch(x, sectors, rng: np.random.Generator):
 def train(config: Config, command: str = "") -> dict:
     """Run one training; returns the summary (also written to ``summary.json``)."""
     import torch
-    from tqdm import tqdm
 
     from models.networks_vision import parameter_count
     from models.onnx_detector import CAMERA_RGB_V1
 
-    torch.set_num_threads(config.threads)
-    torch.manual_seed(config.seed)
-    rng = np.random.default_rng(config.seed)
+    rng = seed_everything(config.seed, config.threads)
     train_set, val_set, test_set = (load_split(config.data_dir, s) for s in ("train", "val", "test"))
     if config.max_train_frames:
         keep = rng.permutation(len(train_set["images"]))[: config.max_train_frames]
         train_set = {k: v[keep] for k, v in train_set.items()}
     net = build_model(config)
-    run_dir = Path(config.out_dir) / (config.run_name or f"{config.model}_seed{config.seed}")
-    run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "config.json").write_text(json.dumps({**asdict(config), "command": command}, indent=2))
+    run_dir = RunDir(config.out_dir, config.run_name or f"{config.model}_seed{config.seed}", config, command=command)
     images = torch.as_tensor(train_set["images"])  # uint8 [N, H, W, 3]
     sectors = torch.as_tensor(train_set["sectors"], dtype=torch.float32)
     bins = torch.as_tensor(train_set["distance_bin"], dtype=torch.long)
@@ -191,13 +184,10 @@ def train(config: Config, command: str = "") -> dict:
         opt, lambda s: (s + 1) / max(1, warmup) if s < warmup else 0.5 * (1 + np.cos(np.pi * (s - warmup) / max(1, total_steps - warmup))))
     bce = torch.nn.BCEWithLogitsLoss()
     ce = torch.nn.CrossEntropyLoss()
-    epochs_file = (run_dir / "epochs.csv").open("w", newline="")
-    writer = csv.writer(epochs_file)
-    writer.writerow(["epoch", "train_loss", "val_sector_macro_f1", "val_distance_accuracy", "lr", "wall_s"])
+    epochs_csv = run_dir.csv("epochs.csv", ["epoch", "train_loss", "val_sector_macro_f1", "val_distance_accuracy", "lr", "wall_s"])
     start = time.time()
-    best = -1.0
-    best_val: dict = {}
-    bar = tqdm(total=total_steps, unit="step", disable=not config.progress, desc=config.model)
+    best = Best(floor=-1.0)  # model.pt: the epoch with the best validation sector macro F1
+    bar = progress_bar(total_steps, "step", config.model, config.progress)
     for epoch in range(1, config.epochs + 1):
         net.train()
         order = torch.as_tensor(rng.permutation(n))
@@ -218,41 +208,35 @@ def train(config: Config, command: str = "") -> dict:
             losses.append(loss.item())
             bar.update(1)
         val = metrics_of(*predict_torch(net, val_set["images"]), val_set["sectors"], val_set["distance_bin"])
-        writer.writerow([epoch, float(np.mean(losses)), val["sector_macro_f1"], val["distance_accuracy"],
-                         schedule.get_last_lr()[0], time.time() - start])
-        epochs_file.flush()
+        epochs_csv.write([epoch, float(np.mean(losses)), val["sector_macro_f1"], val["distance_accuracy"],
+                          schedule.get_last_lr()[0], time.time() - start])
         bar.set_postfix(loss=round(float(np.mean(losses)), 4), val_f1=round(val["sector_macro_f1"], 4))
-        if val["sector_macro_f1"] > best:
-            best, best_val = val["sector_macro_f1"], {"epoch": epoch, **val}
-            torch.save({"architecture": net.architecture(), "state_dict": net.state_dict(), "config": asdict(config),
-                        "command": command, "seed": config.seed, "model": config.model, "input_spec": CAMERA_RGB_V1.to_dict(),
-                        "metrics": {"val": best_val}}, run_dir / "model.pt")
+        if best.offer(val["sector_macro_f1"], {"epoch": epoch, **val}):
+            run_dir.save("model.pt", {"architecture": net.architecture(), "state_dict": net.state_dict(), "config": asdict(config),
+                                      "command": command, "seed": config.seed, "model": config.model,
+                                      "input_spec": CAMERA_RGB_V1.to_dict(), "metrics": {"val": best.row}})
     bar.close()
-    epochs_file.close()
-    checkpoint = torch.load(run_dir / "model.pt", weights_only=False)
+    epochs_csv.close()
+    checkpoint = torch.load(run_dir.path / "model.pt", weights_only=False)
     net.load_state_dict(checkpoint["state_dict"])
     test_prob = predict_torch(net, test_set["images"])
     test = metrics_of(*test_prob, test_set["sectors"], test_set["distance_bin"])
     checkpoint["metrics"]["test"] = test
-    torch.save(checkpoint, run_dir / "model.pt")
-    np.save(run_dir / "reference_frames.npy", test_set["images"][:8])
-    summary = {"model": config.model, "seed": config.seed, "parameters": parameter_count(net), "best_val": best_val,
+    run_dir.save("model.pt", checkpoint)
+    np.save(run_dir.path / "reference_frames.npy", test_set["images"][:8])
+    summary = {"model": config.model, "seed": config.seed, "parameters": parameter_count(net), "best_val": best.row or {},
                "test": test, "train_frames": n, "wall_s": time.time() - start, "command": command}
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-    plot(run_dir, test_prob, test_set)
+    run_dir.write_json("summary.json", summary)
+    plot(run_dir.path, test_prob, test_set)
     return summary
 
 
 def plot(run_dir: Path, test_prob: tuple[np.ndarray, np.ndarray], test_set: dict) -> None:
     """``curves.png`` (loss, validation F1) and ``confusion.png`` (test split)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     from models.onnx_detector import DISTANCE_BIN_NAMES, SECTOR_NAMES
 
-    ep = np.atleast_1d(np.genfromtxt(run_dir / "epochs.csv", delimiter=",", names=True))
+    plt = pyplot()
+    ep = read_metrics(run_dir / "epochs.csv")
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
     axes[0].plot(ep["epoch"], ep["train_loss"], "o-")
     axes[0].set(title="training loss", xlabel="epoch")
@@ -261,9 +245,7 @@ def plot(run_dir: Path, test_prob: tuple[np.ndarray, np.ndarray], test_set: dict
     axes[1].set(title="validation (unseen layouts)", xlabel="epoch", ylim=(0, 1.02))
     axes[1].legend()
     fig.suptitle(run_dir.name)
-    fig.tight_layout()
-    fig.savefig(run_dir / "curves.png", dpi=90)
-    plt.close(fig)
+    save_figure(fig, run_dir / "curves.png")
 
     sector_prob, distance_prob = test_prob
     fig, axes = plt.subplots(1, 4, figsize=(14, 3.6), gridspec_kw={"width_ratios": [1, 1, 1, 2]})
@@ -278,9 +260,7 @@ def plot(run_dir: Path, test_prob: tuple[np.ndarray, np.ndarray], test_set: dict
     np.add.at(matrix, (test_set["distance_bin"], distance_prob.argmax(1)), 1)
     _matrix(axes[3], matrix, list(DISTANCE_BIN_NAMES), "nearest-distance bin")
     fig.suptitle(f"{run_dir.name}: test split (unseen layouts and colours), rows = truth, columns = prediction")
-    fig.tight_layout()
-    fig.savefig(run_dir / "confusion.png", dpi=90)
-    plt.close(fig)
+    save_figure(fig, run_dir / "confusion.png")
 
 
 def _matrix(ax, matrix: np.ndarray, labels: list[str], title: str) -> None:
@@ -293,14 +273,14 @@ def _matrix(ax, matrix: np.ndarray, labels: list[str], title: str) -> None:
 
 
 def main(argv: list[str]) -> int:
-    config, _ = parse_config(
+    config, command = parse_command(
         Config, argv, prog="python -m ground train-vit",
         description="Train the obstacle detector (a small ViT, or the tiny CNN baseline with --model cnn) on frames "
                     "rendered by `python -m ground vit-dataset`: per-sector obstacle presence (BCE) and the nearest "
                     "obstacle's distance bin (CE). Writes epochs.csv, summary.json (val and held-out test F1), "
                     "curves.png, confusion.png and model.pt for `python -m ground export-detector`.",
     )
-    summary = train(config, command=("python -m ground train-vit " + " ".join(argv)).strip())
+    summary = train(config, command=command.strip())
     test = summary["test"]
     print(f"{config.model} ({summary['parameters']} parameters): test sector macro F1 {test['sector_macro_f1']:.3f} "
           f"(left {test['f1_left']:.3f}, centre {test['f1_centre']:.3f}, right {test['f1_right']:.3f}), "
