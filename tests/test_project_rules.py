@@ -62,8 +62,8 @@ ALLOWED: dict[str, dict[str, str]] = {
         "numpy": "everywhere (not in the table)",
         "gymnasium": "training/dqn.py and training/maddpg.py take any Gymnasium / PettingZoo env (not in the table)",
         "pybullet": "bench/twin.py (bare physics) and bench/coop.py (approach runs) drive it directly (not in the table)",
-        "onnx": "training/export.py checks the exported graph; bench/planning.py reads a model's weights (not in the table)",
-        "onnxruntime": "training/export.py checks parity with torch (not in the table)",
+        "onnx": "training/onnx_export.py checks the exported graph; bench/planning.py reads a model's weights (not in the table)",
+        "onnxruntime": "training/onnx_export.py checks parity with torch (not in the table)",
         "pymavlink": "stock_gcs.py reads its mode names to parse MAVProxy's prompt (not in the table)",
         "mcap": "replay/read.py and station/summary.py read the MCAP logs (not in the table)",
         "zstandard": "replay/read.py salvages zstd chunks of crashed MCAP files (mcap's dependency; not in the table)",
@@ -85,9 +85,11 @@ ONLY_IN: dict[str, dict[str, set[str]]] = {
         "twin": {"ground/training/dqn.py", "ground/training/maddpg.py", "ground/training/federated.py", "ground/bench/coop.py",
                  "ground/bench/planning.py", "ground/bench/twin.py", "ground/scheduling/calibrate.py",
                  "ground/__main__.py"},
-        # "torch (training only)": the trainers, the exports of what they trained, and two benchmarks' latency rows
+        # "torch (training only)": the trainers and their shared skeleton, the export core of what they trained, and
+        # two benchmarks' latency rows
         "torch": {"ground/training/dqn.py", "ground/training/maddpg.py", "ground/training/vit.py", "ground/training/federated.py",
-                  "ground/training/export.py", "ground/training/export_coop.py", "ground/bench/coop.py", "ground/bench/planning.py"},
+                  "ground/training/skeleton.py", "ground/training/onnx_export.py", "ground/bench/coop.py",
+                  "ground/bench/planning.py"},
     },
 }
 FIRST_PARTY = frozenset(PACKAGES)

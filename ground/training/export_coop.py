@@ -1,6 +1,6 @@
 """Export the MADDPG actor and the obstacle detector to ONNX (``export-actor``, ``export-detector``).
 
-Both go through ``ground.training.export.export_module``, the PDQN issue's export path: symbolic
+Both go through ``ground.training.onnx_export.export_module``, the PDQN issue's export path: symbolic
 batch, ``onnx.checker`` full check, onnxruntime == torch within 1e-5 at batch 1 and 8 on
 reference inputs stored in the card, SHA-256 and size last, one self-contained file.
 The detector is a transformer: ``export_module`` traces with a batch of 4 (a batch-1
@@ -11,33 +11,23 @@ encoder is written out by hand (``models/networks_vision.py``), so there is no f
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
 import numpy as np
 
+from ground.training.onnx_export import export_module, export_parser, load_checkpoint, parse_export_args, read_summary, report
 from models.cards import ModelCard, ModelError, card_path_for
-
-
-def _summary(run_dir: Path) -> dict:
-    path = run_dir / "summary.json"
-    return json.loads(path.read_text()) if path.exists() else {}
 
 
 def export_actor_checkpoint(checkpoint: str | Path, out: str | Path, name: str | None = None, agent: int = 0) -> ModelCard:
     """Export actor ``agent`` (0 for a shared actor) of a ``train-maddpg`` checkpoint to ``out``."""
-    import torch
-
-    from ground.training.export import export_module
     from models.coop_observation import COOP_V1
     from models.networks_marl import build_marl_network
     from models.onnx_actor import ACTION_NAMES
 
     checkpoint = Path(checkpoint)
-    if not checkpoint.exists():
-        raise ModelError(checkpoint, "checkpoint is missing (train first: python -m ground train-maddpg ...)")
-    data = torch.load(checkpoint, map_location="cpu", weights_only=False)
+    data = load_checkpoint(checkpoint, "train-maddpg")
     if "architecture" not in data or data["architecture"].get("class") != "EnsembleMLP":
         raise ModelError(checkpoint, "not a train-maddpg checkpoint (no EnsembleMLP actor in it)")
     spec = data.get("obs_spec") or {}
@@ -55,7 +45,7 @@ def export_actor_checkpoint(checkpoint: str | Path, out: str | Path, name: str |
     example = (np.load(ref_file).reshape(-1, COOP_V1.size) if ref_file.exists()
                else np.random.default_rng(0).uniform(-1, 1, (8, COOP_V1.size))).astype(np.float32)[:8]
     out = Path(out)
-    summary = _summary(run_dir)
+    summary = read_summary(run_dir)
     env_kwargs = json.loads((data.get("config") or {}).get("env_kwargs") or "{}")
     period_s = float(env_kwargs.get("control_period_s", 0.2))  # MultiRobotEnv's default
     training = {"command": data.get("command"), "seed": data.get("seed"), "algo": data.get("algo"),
@@ -70,36 +60,26 @@ def export_actor_checkpoint(checkpoint: str | Path, out: str | Path, name: str |
 
 
 def main_actor(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m ground export-actor",
-        description="Export a MADDPG / DDPG actor checkpoint (train-maddpg's model.pt or final.pt) to ONNX with its "
-                    "JSON card: onnx.checker full check, onnxruntime == torch within 1e-5 at batch 1 and 8, SHA-256, "
-                    "the coop-local observation spec, the training command, seed and metrics.")
-    parser.add_argument("--checkpoint", required=True, type=Path, help="model.pt or final.pt from a train-maddpg run folder")
-    parser.add_argument("--out", required=True, type=Path, help="the .onnx to write, e.g. models/onnx/maddpg_actor.onnx")
-    parser.add_argument("--name", help="model name in the card (default: the file's stem)")
+    parser = export_parser(
+        "python -m ground export-actor",
+        "Export a MADDPG / DDPG actor checkpoint (train-maddpg's model.pt or final.pt) to ONNX with its "
+        "JSON card: onnx.checker full check, onnxruntime == torch within 1e-5 at batch 1 and 8, SHA-256, "
+        "the coop-local observation spec, the training command, seed and metrics.",
+        checkpoint_help="model.pt or final.pt from a train-maddpg run folder",
+        out_help="the .onnx to write, e.g. models/onnx/maddpg_actor.onnx")
     parser.add_argument("--agent", type=int, default=0, help="which agent's actor when each agent has its own (default 0)")
-    args = parser.parse_args(argv)
-    if args.out.suffix != ".onnx":
-        parser.error(f"--out must end in .onnx, got {args.out}")
-    card = export_actor_checkpoint(args.checkpoint, args.out, args.name, args.agent)
-    print(f"wrote {args.out} ({card.size_bytes} bytes, sha256 {card.sha256[:16]}...) and {card_path_for(args.out)}; "
-          f"torch/onnxruntime max |diff| {card.reference['max_abs_diff_at_export']:.2e}")
+    args = parse_export_args(parser, argv)
+    report(export_actor_checkpoint(args.checkpoint, args.out, args.name, args.agent), args.out)
     return 0
 
 
 def export_detector_checkpoint(checkpoint: str | Path, out: str | Path, name: str | None = None) -> ModelCard:
     """Export a ``train-vit`` checkpoint (ViT or CNN) to ``out`` with its card."""
-    import torch
-
-    from ground.training.export import export_module
     from models.networks_vision import build_detector, parameter_count
     from models.onnx_detector import CAMERA_RGB_V1, OUTPUT_NAMES, preprocess
 
     checkpoint = Path(checkpoint)
-    if not checkpoint.exists():
-        raise ModelError(checkpoint, "checkpoint is missing (train first: python -m ground train-vit ...)")
-    data = torch.load(checkpoint, map_location="cpu", weights_only=False)
+    data = load_checkpoint(checkpoint, "train-vit")
     if data.get("architecture", {}).get("class") not in ("ViTDetector", "TinyCNN"):
         raise ModelError(checkpoint, "not a train-vit checkpoint (no ViTDetector or TinyCNN in it)")
     spec = data.get("input_spec") or {}
@@ -115,7 +95,7 @@ def export_detector_checkpoint(checkpoint: str | Path, out: str | Path, name: st
     else:
         example = np.random.default_rng(0).uniform(0, 1, (8, CAMERA_RGB_V1.size)).astype(np.float32)
     out = Path(out)
-    summary = _summary(run_dir)
+    summary = read_summary(run_dir)
     training = {"command": data.get("command"), "seed": data.get("seed"), "model": data.get("model"),
                 "architecture": data["architecture"], "parameters": parameter_count(net), "checkpoint": checkpoint.name,
                 "config": data.get("config"),
@@ -139,19 +119,14 @@ def export_detector_checkpoint(checkpoint: str | Path, out: str | Path, name: st
 
 
 def main_detector(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m ground export-detector",
-        description="Export an obstacle-detector checkpoint (train-vit's model.pt, ViT or CNN) to ONNX with its JSON card: "
-                    "traced with a batch of 4 (symbolic batch), one self-contained file, onnx.checker full check, "
-                    "onnxruntime == torch within 1e-5 at batch 1 and 8 on rendered frames, SHA-256, the camera-rgb "
-                    "input spec, the training command, seed and metrics.")
-    parser.add_argument("--checkpoint", required=True, type=Path, help="model.pt from a train-vit run folder")
-    parser.add_argument("--out", required=True, type=Path, help="the .onnx to write, e.g. models/onnx/vit_detector.onnx")
-    parser.add_argument("--name", help="model name in the card (default: the file's stem)")
-    args = parser.parse_args(argv)
-    if args.out.suffix != ".onnx":
-        parser.error(f"--out must end in .onnx, got {args.out}")
-    card = export_detector_checkpoint(args.checkpoint, args.out, args.name)
-    print(f"wrote {args.out} ({card.size_bytes} bytes, sha256 {card.sha256[:16]}...) and {card_path_for(args.out)}; "
-          f"torch/onnxruntime max |diff| {card.reference['max_abs_diff_at_export']:.2e}")
+    parser = export_parser(
+        "python -m ground export-detector",
+        "Export an obstacle-detector checkpoint (train-vit's model.pt, ViT or CNN) to ONNX with its JSON card: "
+        "traced with a batch of 4 (symbolic batch), one self-contained file, onnx.checker full check, "
+        "onnxruntime == torch within 1e-5 at batch 1 and 8 on rendered frames, SHA-256, the camera-rgb "
+        "input spec, the training command, seed and metrics.",
+        checkpoint_help="model.pt from a train-vit run folder",
+        out_help="the .onnx to write, e.g. models/onnx/vit_detector.onnx")
+    args = parse_export_args(parser, argv)
+    report(export_detector_checkpoint(args.checkpoint, args.out, args.name), args.out)
     return 0

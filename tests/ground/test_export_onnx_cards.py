@@ -8,7 +8,8 @@ import onnx
 import pytest
 import torch
 
-from ground.training.export import export_checkpoint, export_module
+from ground.training.export import export_checkpoint
+from ground.training.onnx_export import export_module
 from ground.training.dqn import Config, train
 from models.cards import ModelCard, ModelError, card_path_for, sha256_file
 from models.networks import QNetwork
