@@ -23,6 +23,7 @@ from typing import TextIO
 LEVELS = ("debug", "info", "warning", "error")
 DEFAULT_LEVEL = "info"
 FORMAT = "%(levelname)s %(name)s: %(message)s"
+PACKAGES = ("models", "twin", "agent", "ground")  # the loggers --log-level sets (their modules log below them)
 
 
 def add_argument(parser: argparse.ArgumentParser, default: str = DEFAULT_LEVEL) -> None:
@@ -65,4 +66,9 @@ def setup(level: str = DEFAULT_LEVEL, stream: TextIO | None = None) -> None:
     handler._epuck_fleet = True  # type: ignore[attr-defined]
     handler.setFormatter(logging.Formatter(FORMAT))
     root.addHandler(handler)
-    root.setLevel(getattr(logging, level.upper()))
+    # Our packages at the chosen level; everybody else's (onnxscript, flwr, matplotlib) only
+    # from warnings up, so that `--log-level info` is about this project's processes.
+    chosen = getattr(logging, level.upper())
+    root.setLevel(max(chosen, logging.WARNING))
+    for name in PACKAGES:
+        logging.getLogger(name).setLevel(chosen)
