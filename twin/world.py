@@ -5,24 +5,20 @@ every call, so several worlds can live in one process. It steps physics at
 ``physics_hz`` and everything else (people, charging, tasks, sensors) at ``control_hz``;
 a control period that is not a whole number of physics steps is a ``ConfigError``.
 
-Ground truth lives here and nowhere else: poses, path lengths, energy drawn and charged,
-depletions, contacts classified as robot-static, robot-robot or robot-person (counted
-at contact onset, each with its time), clutter picked and delivered, and task completion
-(a visit task is done when a robot has stayed within ``VISIT_TOLERANCE_M`` of its point,
-nearly still, for its service time; a collect task when its item is released inside its
-drop zone). All randomness (IR noise, people) comes from generators seeded by ``seed``.
-
-Battery model (per physics step): drawn power = electronics + camera (while streaming)
-+ per motor (stepper draw growing with |omega|, plus |torque x omega| / efficiency, with
-torque and omega read from the joints). At zero charge the motors stop and the robot is
-marked depleted. A robot charges only while its centre is on a charger pad that no other
-robot holds; it then gains the charger's power (the drawn power still comes out).
+Ground truth lives here and nowhere else. The world holds the physical part -- poses,
+velocities, path lengths, wheels, the gripper carrying clutter, people -- and owns the
+referee (``twin.referee.Referee``), which it calls every physics step and every control
+period with what the physics measured: the referee judges contacts (robot-static,
+robot-robot, robot-person), tasks (visits, picks, drops, deliveries) and the charge
+accounting (energy drawn and charged, depletions, who holds which charger) and keeps the
+event record (``Event``). All randomness (IR noise, people) comes from generators seeded
+by ``seed``.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import pybullet as p
@@ -32,10 +28,14 @@ from models.errors import ConfigError
 from models.scenario import Scenario
 from twin.epuck import EPuckBody, create_epuck, set_wheel_targets
 from twin.people import PersonMotion
+from twin.referee import GRIP_RANGE_M, VISIT_MAX_SPEED_MPS, VISIT_TOLERANCE_M, BatteryAccount, Event, Referee
 
-VISIT_TOLERANCE_M = 0.06
-VISIT_MAX_SPEED_MPS = 0.02
-GRIP_RANGE_M = 0.06
+__all__ = [
+    "World", "WorldConfig", "RobotTruth", "Event", "CLUTTER_SIZE_M", "GRIP_RANGE_M", "VISIT_MAX_SPEED_MPS",
+    "VISIT_TOLERANCE_M", "CHARGE_OK", "CHARGE_LOW", "CHARGE_CRITICAL", "CHARGE_EMERGENCY", "CHARGE_FAILED",
+    "CHARGE_CHARGING",
+]
+
 CLUTTER_SIZE_M = 0.02
 
 # MAVLink BATTERY_STATUS.charge_state values and PX4's thresholds (REFERENCE.md).
@@ -85,18 +85,6 @@ class WorldConfig:
 
 
 @dataclass(frozen=True)
-class Event:
-    """One ground-truth event. ``kind``: collision, pick, drop, deliver, task_done,
-    charge_start, charge_stop, depleted, disconnect, reconnect."""
-
-    time_s: float
-    kind: str
-    robot_id: int
-    other: str = ""
-    detail: str = ""
-
-
-@dataclass(frozen=True)
 class RobotTruth:
     """A snapshot of one robot's ground truth."""
 
@@ -123,24 +111,16 @@ class RobotTruth:
 
 @dataclass
 class _Robot:
+    """A robot's body and what the world does with it (its battery is the referee's account)."""
+
     id: int
     body: EPuckBody
-    capacity_j: float
-    energy_j: float
     command: tuple[float, float] = (0.0, 0.0)
-    energy_used_j: float = 0.0
-    energy_charged_j: float = 0.0
-    power_w: float = 0.0
     path_length_m: float = 0.0
     last_xy: tuple[float, float] = (0.0, 0.0)
-    depleted: bool = False
-    charger: str | None = None
     holding: str | None = None
-    charge_time_s: float = 0.0
-    charge_cost: float = 0.0
     camera_on: bool = False  # streaming (draws camera power); on by default when cameras are enabled
     enabled: bool = True  # False while its bridge client is disconnected
-    contacts: set = field(default_factory=set)
 
 
 @dataclass
@@ -161,7 +141,8 @@ class World:
         self.scenario = scenario
         self.config = config or WorldConfig()
         self.tick = 0
-        self.events: list[Event] = []
+        self.referee = Referee(scenario)
+        self.events: list[Event] = self.referee.events  # one record: the referee's events and the world's own
         self._rng = np.random.default_rng(self.config.seed)
         self._client = p.connect(p.GUI if self.config.gui else p.DIRECT)
         self._closed = False
@@ -172,28 +153,22 @@ class World:
             fixedTimeStep=1.0 / self.config.physics_hz, deterministicOverlappingPairs=1,
             numSolverIterations=self.config.solver_iterations, physicsClientId=cid,
         )
-        self._kind_of_body: dict[int, tuple[str, str]] = {}
         self._build_static()
         self.robots: dict[int, _Robot] = {}
         for index, robot in enumerate(scenario.robots):
             body = create_epuck(cid, robot.start.x_m, robot.start.y_m, robot.start.yaw_rad, index)
             capacity = robot.battery_wh * 3600.0
-            self.robots[robot.id] = _Robot(robot.id, body, capacity, capacity * robot.soc_frac,
-                                           last_xy=(robot.start.x_m, robot.start.y_m),
+            self.robots[robot.id] = _Robot(robot.id, body, last_xy=(robot.start.x_m, robot.start.y_m),
                                            camera_on=self.config.camera_hz > 0)
-            self._kind_of_body[body.body_id] = ("robot", str(robot.id))
-        self._robot_of_body = {r.body.body_id: rid for rid, r in self.robots.items()}
+            self.referee.add_robot(robot.id, body.body_id, capacity, capacity * robot.soc_frac)
         self._people = [PersonMotion(person, scenario, self.config.seed) for person in scenario.people]
         self._person_bodies = [self._create_person(person) for person in scenario.people]
         for person, body in zip(scenario.people, self._person_bodies):
-            self._kind_of_body[body] = ("person", person.id)
+            self.referee.add_body(body, "person", person.id)
         self.clutter: dict[str, _Clutter] = {}
         for item in scenario.clutter:
             body = self._visual_box(item.x_m, item.y_m, CLUTTER_SIZE_M / 2, (0.9, 0.15, 0.15, 1.0))
             self.clutter[item.id] = _Clutter(item.id, body, item.x_m, item.y_m, item.drop_zone)
-        self.charger_occupant: dict[str, int | None] = {c.id: None for c in scenario.chargers}
-        self.tasks_done: dict[str, tuple[float, int]] = {}
-        self._dwell_s: dict[tuple[str, int], float] = {}
         # settle the bodies on the floor before time starts
         for _ in range(self.config.substeps):
             p.stepSimulation(physicsClientId=cid)
@@ -211,7 +186,7 @@ class World:
         )
         self.floor_id = p.createMultiBody(0, plane, floor_visual, physicsClientId=cid)
         p.changeDynamics(self.floor_id, -1, lateralFriction=1.0, physicsClientId=cid)
-        self._kind_of_body[self.floor_id] = ("floor", "floor")
+        self.referee.add_body(self.floor_id, "floor", "floor")
         t = 0.02  # wall thickness [m]
         h = arena.wall_height_m
         walls = {
@@ -222,7 +197,7 @@ class World:
         }
         for name, (center, half) in walls.items():
             body = self._static_box(center, [half[0], half[1], h / 2], h / 2, 0.0, (0.6, 0.6, 0.65, 1.0))
-            self._kind_of_body[body] = ("static", name)
+            self.referee.add_body(body, "static", name)
         for obstacle in self.scenario.obstacles:
             color = (*obstacle.color, 1.0)
             if obstacle.kind == "box":
@@ -237,7 +212,7 @@ class World:
                                           rgbaColor=list(color), physicsClientId=cid)
                 body = p.createMultiBody(0, col, vis, [obstacle.x_m, obstacle.y_m, obstacle.height_m / 2],
                                          physicsClientId=cid)
-            self._kind_of_body[body] = ("static", obstacle.id)
+            self.referee.add_body(body, "static", obstacle.id)
         for charger in self.scenario.chargers:  # flat, visual only: robots drive onto the pad
             vis = p.createVisualShape(p.GEOM_CYLINDER, radius=charger.pad_radius_m, length=0.001,
                                       rgbaColor=[0.95, 0.8, 0.1, 1.0], physicsClientId=cid)
@@ -298,6 +273,16 @@ class World:
     def time_usec(self) -> int:
         return self.tick * 1_000_000 // self.config.control_hz
 
+    @property
+    def tasks_done(self) -> dict[str, tuple[float, int]]:
+        """Task id -> (time done [s], robot id), as the referee judged them."""
+        return self.referee.tasks_done
+
+    @property
+    def charger_occupant(self) -> dict[str, int | None]:
+        """Charger id -> the robot charging on it (None: free), as the referee accounts it."""
+        return self.referee.charger_occupant
+
     # -- commands ----------------------------------------------------------------------
 
     def set_wheel_speeds(self, robot_id: int, left_radps: float, right_radps: float) -> None:
@@ -326,17 +311,14 @@ class World:
         if grab:
             if robot.holding:
                 return False, f"already holding {robot.holding}"
-            free = [c for c in self.clutter.values() if c.held_by is None and not c.delivered]
-            near = [(math.dist((x, y), (c.x_m, c.y_m)), c) for c in free]
-            near = [(d, c) for d, c in near if d <= GRIP_RANGE_M]
-            if not near:
-                return False, f"no clutter within {GRIP_RANGE_M * 100:.0f} cm"
-            _, item = min(near, key=lambda dc: dc[0])
+            picked, detail = self.referee.pick(self.sim_time_s, robot_id, (x, y), self.clutter.values())
+            if picked is None:
+                return False, detail
+            item = self.clutter[picked.id]
             item.held_by = robot_id
             robot.holding = item.id
-            self.events.append(Event(self.sim_time_s, "pick", robot_id, item.id))
             self._place_held(robot)
-            return True, f"picked {item.id}"
+            return True, detail
         if not robot.holding:
             return False, "not holding anything"
         item = self.clutter[robot.holding]
@@ -344,17 +326,7 @@ class World:
         item.held_by = None
         item.x_m, item.y_m = x, y
         p.resetBasePositionAndOrientation(item.body, [x, y, CLUTTER_SIZE_M / 2], [0, 0, 0, 1], physicsClientId=self._client)
-        zone = self.scenario.drop_zone(item.drop_zone)
-        if zone.contains(x, y):
-            item.delivered = True
-            self.events.append(Event(self.sim_time_s, "deliver", robot_id, item.id, zone.id))
-            for task in self.scenario.tasks:
-                if task.kind == "collect" and task.clutter == item.id and task.id not in self.tasks_done:
-                    self.tasks_done[task.id] = (self.sim_time_s, robot_id)
-                    self.events.append(Event(self.sim_time_s, "task_done", robot_id, task.id))
-            return True, f"delivered {item.id} to {zone.id}"
-        self.events.append(Event(self.sim_time_s, "drop", robot_id, item.id))
-        return True, f"dropped {item.id} outside its drop zone {zone.id}"
+        return True, self.referee.release(self.sim_time_s, robot_id, item)
 
     # -- stepping ------------------------------------------------------------------------
 
@@ -368,100 +340,33 @@ class World:
                 body, [motion.x_m, motion.y_m, motion.person.height_m / 2],
                 p.getQuaternionFromEuler([0, 0, motion.heading_rad]), physicsClientId=cid,
             )
+        batteries = self.referee.batteries
         for robot in self.robots.values():
-            left, right = robot.command if (robot.enabled and not robot.depleted) else (0.0, 0.0)
+            left, right = robot.command if (robot.enabled and not batteries[robot.id].depleted) else (0.0, 0.0)
             set_wheel_targets(robot.body, left, right)
         dt = 1.0 / self.config.physics_hz
-        energy_before = {rid: r.energy_used_j for rid, r in self.robots.items()}
         for _ in range(self.config.substeps):
             p.stepSimulation(physicsClientId=cid)
-            self._contacts()
-            self._drain(dt)
+            pairs = [(contact[1], contact[2]) for contact in p.getContactPoints(physicsClientId=cid)]
+            flat = self.referee.physics_step(self.tick / self.config.control_hz, dt, pairs, self._wheel_states,
+                                             self._camera_on)
+            for robot_id in flat:
+                set_wheel_targets(self.robots[robot_id].body, 0.0, 0.0)  # out of charge: the motors stop
         self.tick += 1
-        for robot in self.robots.values():
-            robot.power_w = (robot.energy_used_j - energy_before[robot.id]) / dt_ctrl
-        self._charge(dt_ctrl)
-        self._track(dt_ctrl)
+        speeds_mps = self._track()
+        self.referee.control_step(self.sim_time_s, dt_ctrl, {rid: r.last_xy for rid, r in self.robots.items()},
+                                  speeds_mps)
 
-    def _contacts(self) -> None:
-        """Classify contacts that began this physics step (one query for the whole world)."""
-        now = self.tick / self.config.control_hz
-        touching: dict[int, set[int]] = {rid: set() for rid in self.robots}
-        floor = self.floor_id
-        for contact in p.getContactPoints(physicsClientId=self._client):
-            a, b = contact[1], contact[2]
-            if a == floor or b == floor:
-                continue
-            for this, other in ((a, b), (b, a)):
-                rid = self._robot_of_body.get(this)
-                if rid is not None:
-                    touching[rid].add(other)
-        for robot in self.robots.values():
-            current = touching[robot.id]
-            for other in current - robot.contacts:
-                kind, name = self._kind_of_body.get(other, ("static", str(other)))
-                if kind == "robot":
-                    if int(name) < robot.id:
-                        continue  # a robot pair is counted once, by the robot with the smaller id
-                    self.events.append(Event(now, "collision", robot.id, name, "robot"))
-                else:
-                    self.events.append(Event(now, "collision", robot.id, name, kind))
-            robot.contacts = current
+    def _wheel_states(self, robot_id: int) -> list[tuple[float, float]]:
+        """(omega [rad/s], applied torque [N m]) of the robot's two wheel joints."""
+        states = p.getJointStates(self.robots[robot_id].body.body_id, [0, 1], physicsClientId=self._client)
+        return [(state[1], state[3]) for state in states]
 
-    def _drain(self, dt: float) -> None:
-        cid = self._client
-        for robot in self.robots.values():
-            if robot.depleted:
-                continue
-            states = p.getJointStates(robot.body.body_id, [0, 1], physicsClientId=cid)
-            power = EPUCK.electronics_power_w + (EPUCK.camera_power_w if robot.camera_on else 0.0)
-            for state in states:
-                power += EPUCK.motor_electrical_power_w(state[1], state[3])
-            used = power * dt
-            robot.energy_used_j += used
-            robot.energy_j -= used
-            if robot.energy_j <= 0.0:
-                robot.energy_j = 0.0
-                robot.depleted = True
-                set_wheel_targets(robot.body, 0.0, 0.0)
-                self.events.append(Event(self.tick / self.config.control_hz, "depleted", robot.id))
+    def _camera_on(self, robot_id: int) -> bool:
+        return self.robots[robot_id].camera_on
 
-    def _charge(self, dt: float) -> None:
-        on_pad: dict[int, str | None] = {}
-        for robot in self.robots.values():
-            x, y, _ = self._pose(robot)
-            on_pad[robot.id] = next(
-                (c.id for c in self.scenario.chargers if math.dist((x, y), c.pose.xy) <= c.pad_radius_m), None
-            )
-        for charger_id, occupant in list(self.charger_occupant.items()):
-            if occupant is not None and on_pad[occupant] != charger_id:
-                self.charger_occupant[charger_id] = None
-                self.robots[occupant].charger = None
-                self.events.append(Event(self.sim_time_s, "charge_stop", occupant, charger_id))
-        for robot in self.robots.values():
-            pad = on_pad[robot.id]
-            if pad is not None and self.charger_occupant[pad] is None:
-                self.charger_occupant[pad] = robot.id
-                robot.charger = pad
-                self.events.append(Event(self.sim_time_s, "charge_start", robot.id, pad))
-        for charger in self.scenario.chargers:
-            occupant = self.charger_occupant[charger.id]
-            if occupant is None:
-                continue
-            robot = self.robots[occupant]
-            room = robot.capacity_j - robot.energy_j
-            gained = min(charger.power_w * dt, room)
-            if gained <= 0:
-                continue
-            robot.energy_j += gained
-            robot.energy_charged_j += gained
-            robot.charge_time_s += dt
-            if self.scenario.tariff is not None:
-                robot.charge_cost += gained / 3.6e6 * self.scenario.tariff.price_at(self.sim_time_s)
-            if robot.depleted and robot.energy_j > 0:
-                robot.depleted = False  # revived on the pad; the depletion stays in the record
-
-    def _track(self, dt: float) -> None:
+    def _track(self) -> dict[int, float]:
+        """Path lengths and held items follow the robots; returns each robot's speed [m/s]."""
         speed_mps = {}
         for robot in self.robots.values():
             x, y, _ = self._pose(robot)
@@ -471,20 +376,7 @@ class World:
             speed_mps[robot.id] = math.hypot(vx, vy)
             if robot.holding:
                 self._place_held(robot)
-        for task in self.scenario.tasks:
-            if task.kind != "visit" or task.id in self.tasks_done:
-                continue
-            for robot in self.robots.values():
-                key = (task.id, robot.id)
-                x, y = robot.last_xy
-                if math.dist((x, y), (task.x_m, task.y_m)) <= VISIT_TOLERANCE_M and speed_mps[robot.id] <= VISIT_MAX_SPEED_MPS:
-                    self._dwell_s[key] = self._dwell_s.get(key, 0.0) + dt
-                    if self._dwell_s[key] >= max(task.service_s, dt) - 1e-9:
-                        self.tasks_done[task.id] = (self.sim_time_s, robot.id)
-                        self.events.append(Event(self.sim_time_s, "task_done", robot.id, task.id))
-                        break
-                else:
-                    self._dwell_s.pop(key, None)
+        return speed_mps
 
     def _place_held(self, robot: _Robot) -> None:
         x, y, _ = self._pose(robot)
@@ -501,15 +393,16 @@ class World:
 
     def robot_truth(self, robot_id: int) -> RobotTruth:
         robot = self.robots[robot_id]
+        battery: BatteryAccount = self.referee.batteries[robot_id]
         x, y, yaw = self._pose(robot)
         (vx, vy, _), (_, _, wz) = p.getBaseVelocity(robot.body.body_id, physicsClientId=self._client)
         return RobotTruth(
             id=robot_id, x_m=x, y_m=y, yaw_rad=yaw, vx_mps=vx, vy_mps=vy, yaw_rate_radps=wz,
-            soc_frac=robot.energy_j / robot.capacity_j, energy_used_j=robot.energy_used_j,
-            energy_charged_j=robot.energy_charged_j, power_w=robot.power_w, path_length_m=robot.path_length_m,
-            depleted=robot.depleted, charging=robot.charger is not None and robot.energy_j < robot.capacity_j,
-            charger=robot.charger, holding=robot.holding, charge_time_s=robot.charge_time_s,
-            charge_cost=robot.charge_cost, wheel_speeds_radps=robot.command,
+            soc_frac=battery.energy_j / battery.capacity_j, energy_used_j=battery.energy_used_j,
+            energy_charged_j=battery.energy_charged_j, power_w=battery.power_w, path_length_m=robot.path_length_m,
+            depleted=battery.depleted, charging=battery.charging,
+            charger=battery.charger, holding=robot.holding, charge_time_s=battery.charge_time_s,
+            charge_cost=battery.charge_cost, wheel_speeds_radps=robot.command,
         )
 
     def charge_state(self, robot_id: int, truth: RobotTruth | None = None) -> int:
