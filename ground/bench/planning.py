@@ -176,8 +176,7 @@ def generalisation(quick: bool) -> BenchResult:
     samples: dict[str, int] = {}
     rows = []
     for name, episodes in (("static", static), ("dynamic", dynamic)):
-        env = GridVecEnv(len(episodes), "general", episodes=episodes, seed=0)
-        env.cycle = False
+        env = GridVecEnv(len(episodes), "general", episodes=episodes, seed=0, cycle=False)
         t0 = time.time()
         res = _rollout(policy, env)
         wall = time.time() - t0
@@ -214,8 +213,7 @@ def generalisation(quick: bool) -> BenchResult:
             agree += not ok
     figures["agent_path_agrees_frac"] = agree / checked
     # Reference: follow the static cost-to-go downhill and ignore the moving obstacles.
-    env = GridVecEnv(len(dynamic), "general", episodes=dynamic, seed=0)
-    env.cycle = False
+    env = GridVecEnv(len(dynamic), "general", episodes=dynamic, seed=0, cycle=False)
     greedy = _rollout(_CostGreedy(env.spec), env)
     figures["greedy_ignoring_movers_success_dynamic"] = float(greedy["success"].mean())
     print(f"  reference: descending the static cost-to-go and ignoring the movers succeeds on "

@@ -52,6 +52,7 @@ class FleetProcesses:
     agent_commands: dict[int, list[str]] = field(default_factory=dict)
     twin_out: str = "twin"
     agents: dict[int, subprocess.Popen] = field(default_factory=dict)
+    port_map: dict[str, int] = field(default_factory=dict)  # robot id -> bridge port of the first twin
     _logs: list = field(default_factory=list)
 
     def _env(self) -> dict:
@@ -62,12 +63,12 @@ class FleetProcesses:
         self._logs.append(handle)
         return handle
 
-    def _start_twin(self, out_name: str, wait_for_agents: bool, timeout_s: float) -> dict:
+    def _start_twin(self, out_name: str, wait_for_agents: bool, timeout_s: float, bridge_port: int = 0) -> dict:
         ports = self.out_dir / f"{out_name}-ports.json"
         ports.unlink(missing_ok=True)
         self.twin_out = out_name
         self.twin = subprocess.Popen(
-            [sys.executable, "-m", "twin", "serve", "--scenario", self.scenario, "--bridge-port", str(self.bridge_port),
+            [sys.executable, "-m", "twin", "serve", "--scenario", self.scenario, "--bridge-port", str(bridge_port),
              "--ports-file", str(ports), *(["--wait-for-agents"] if wait_for_agents else []),
              "--out", str(self.out_dir / out_name), "--speed", str(self.speed), "--wall-link-timeout-s", "10",
              "--log-level", self.log_level, *self.twin_args],
@@ -81,12 +82,21 @@ class FleetProcesses:
         return json.loads(ports.read_text())
 
     def restart_twin(self, out_name: str = "twin-2", timeout_s: float = 60.0) -> None:
-        """``kill -9`` the twin and start a new one on the same bridge ports (needs ``bridge_port``); its
-        truth goes to ``out_name`` so the first twin's is kept. The new world starts from the scenario."""
-        if not self.bridge_port:
-            raise ProcessError("a twin restart needs fixed bridge ports (bridge_port)")
+        """``kill -9`` the twin and start a new one on the same bridge ports (``start_twin``)."""
         self.kill_twin()
-        self._start_twin(out_name, False, timeout_s)
+        self.start_twin(out_name, timeout_s)
+
+    def start_twin(self, out_name: str = "twin-2", timeout_s: float = 60.0) -> None:
+        """Start a twin on the first twin's bridge ports, its truth in ``out_name`` so the first twin's
+        is kept; the new world starts from the scenario. The ports are ``bridge_port`` onwards, or, for
+        a fleet of one robot, the port its first twin was given (agents keep talking to those)."""
+        if self.bridge_port:
+            port = self.bridge_port
+        elif len(self.port_map) == 1:
+            (port,) = self.port_map.values()
+        else:
+            raise ProcessError("a second twin needs fixed bridge ports (bridge_port) unless the fleet has one robot")
+        self._start_twin(out_name, False, timeout_s, port)
 
     def kill_twin(self) -> None:
         if self.twin is not None and self.twin.poll() is None:
@@ -108,7 +118,7 @@ class FleetProcesses:
 
     def start(self, timeout_s: float = 60.0) -> None:
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        port_map = self._start_twin("twin", True, timeout_s)
+        self.port_map = port_map = self._start_twin("twin", True, timeout_s, self.bridge_port)
         for rid in self.robot_ids:
             command = [sys.executable, "-m", "agent", "--id", str(rid), "--scenario", self.scenario,
                        "--bridge", f"udpout:127.0.0.1:{port_map[str(rid)]}", "--gcs", f"udpout:127.0.0.1:{self.gcs_port}",
