@@ -48,6 +48,17 @@ class EPuckConstants:
     motor_efficiency: float = 0.6  # mechanical power / electrical power
     camera_power_w: float = 0.2
     max_wheel_torque_nm: float = 0.02
+    # Rolling resistance on the arena floor (dimensionless, assumed): the one value that the
+    # scheduler's energy model and the grid envs' step energy both use. 0.01 is the value with
+    # which the scheduler's analytic model matches the twin's measured driving energy within
+    # 1 % (`ground calibrate-energy`); the grid envs used 0.02 before issue 13.
+    rolling_resistance: float = 0.01
+    gravity_mps2: float = 9.81
+
+    @property
+    def rolling_torque_nm(self) -> float:
+        """Load torque [N m] on each wheel from rolling resistance: Crr m g r / 2."""
+        return self.rolling_resistance * self.mass_kg * self.gravity_mps2 * self.wheel_radius_m / 2.0
 
     @property
     def body_radius_m(self) -> float:

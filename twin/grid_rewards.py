@@ -34,14 +34,12 @@ from models.constants import EPUCK
 
 # ----------------------------------------------------------------------------- energy
 
-ROLLING_RESISTANCE = 0.02  # rolling resistance coefficient of the e-puck's wheels (our assumption)
 BASE_POWER_W = EPUCK.electronics_power_w + EPUCK.camera_power_w  # always on
 
 
 def _drive_power_w() -> float:
     """Electrical power [W] with both wheels at top speed against the rolling load."""
-    load_nm = ROLLING_RESISTANCE * EPUCK.mass_kg * 9.81 * EPUCK.wheel_radius_m / 2.0
-    motor = EPUCK.motor_electrical_power_w(EPUCK.max_wheel_speed_radps, load_nm)
+    motor = EPUCK.motor_electrical_power_w(EPUCK.max_wheel_speed_radps, EPUCK.rolling_torque_nm)
     return BASE_POWER_W + 2.0 * motor
 
 

@@ -61,7 +61,6 @@ from twin.grid_episodes import (
 from twin.grid_rewards import (
     BASE_POWER_W,
     DRIVE_POWER_W,
-    ROLLING_RESISTANCE,
     GeneralReward,
     Paper2Reward,
     step_time_energy,
@@ -382,7 +381,7 @@ __all__ = [
     "Episode", "GridEnvError", "ProceduralMaps", "grid_document", "paper2_episodes", "random_grid",
     "scenario_episodes",
     # twin.grid_rewards
-    "BASE_POWER_W", "DRIVE_POWER_W", "ROLLING_RESISTANCE", "GeneralReward", "Paper2Reward", "step_time_energy",
+    "BASE_POWER_W", "DRIVE_POWER_W", "GeneralReward", "Paper2Reward", "step_time_energy",
     # twin.grid_registry
     "ENV_IDS", "make_general_eval", "make_general_vec", "make_paper2_eval", "make_paper2_vec", "register",
 ]

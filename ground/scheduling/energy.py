@@ -27,8 +27,6 @@ from models.constants import EPUCK, EPuckConstants
 from ground.scheduling.errors import SchedulingError
 
 CRUISE_WHEEL_FRACTION = 0.8  # wheels at 80 % of the motor limit while driving or turning
-ROLLING_RESISTANCE = 0.01  # rolling-resistance coefficient on the arena floor (assumed)
-GRAVITY_MPS2 = 9.81
 
 
 @dataclass(frozen=True)
@@ -56,7 +54,7 @@ class EnergyModel:
 
         Wheels turn at ``wheel_fraction`` of their limit, so each motor draws
         ``motor_power_at_max_speed_w * wheel_fraction`` plus the mechanical power against
-        rolling resistance (torque = Crr m g r / 2 per wheel) over its efficiency. Driving
+        rolling resistance (``c.rolling_torque_nm``: Crr m g r / 2 per wheel) over its efficiency. Driving
         straight covers ``wheel_fraction * v_max`` metres per second; turning in place
         turns ``2 v / axle`` radians per second with the same motor draw. Idle is the
         electronics plus the camera (the agents stream it for obstacle detection). The
@@ -64,8 +62,7 @@ class EnergyModel:
         """
         omega_radps = wheel_fraction * c.max_wheel_speed_radps
         speed_mps = omega_radps * c.wheel_radius_m
-        torque_nm = ROLLING_RESISTANCE * c.mass_kg * GRAVITY_MPS2 * c.wheel_radius_m / 2.0
-        motors_w = 2.0 * c.motor_electrical_power_w(omega_radps, torque_nm)
+        motors_w = 2.0 * c.motor_electrical_power_w(omega_radps, c.rolling_torque_nm)
         turn_rate_radps = 2.0 * speed_mps / c.axle_length_m
         idle_w = c.electronics_power_w + (c.camera_power_w if camera_streaming else 0.0)
         return cls(
