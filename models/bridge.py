@@ -30,11 +30,13 @@ import math
 import select
 import time
 from dataclasses import dataclass
+from typing import cast
 
 from models.constants import EPUCK
 from models.errors import BridgeError
 from models.frames import quaternion_to_yaw, world_to_ned, yaw_ned_to_world, yaw_to_quaternion, yaw_world_to_ned
-from models.mavlink_io import MavCodec, Message, UdpEndpoint, mavlink
+from models.mavlink_io import MavCodec, Message, UdpEndpoint
+from models.mavlink_io import mavlink  # type: ignore[attr-defined]  # pymavlink's dialect module, imported there
 
 TWIN_COMPONENT = mavlink.MAV_COMP_ID_USER1
 AGENT_COMPONENT = mavlink.MAV_COMP_ID_AUTOPILOT1
@@ -56,7 +58,7 @@ class BatteryReading:
 
     @property
     def charging(self) -> bool:
-        return self.charge_state == mavlink.MAV_BATTERY_CHARGE_STATE_CHARGING
+        return cast(bool, self.charge_state == mavlink.MAV_BATTERY_CHARGE_STATE_CHARGING)
 
 
 @dataclass(frozen=True)
@@ -303,5 +305,5 @@ class BridgeClient:
     def __enter__(self) -> "BridgeClient":
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()

@@ -41,7 +41,7 @@ class TensorInfo:
     dtype: str  # numpy dtype name, e.g. "float32"
 
     @classmethod
-    def from_dict(cls, data: dict, where: str) -> "TensorInfo":
+    def from_dict(cls, data: dict[str, Any], where: str) -> "TensorInfo":
         try:
             return cls(str(data["name"]), tuple(data["shape"]), str(data["dtype"]))
         except (KeyError, TypeError) as error:
@@ -56,12 +56,12 @@ class ModelCard:
     size_bytes: int
     inputs: list[TensorInfo]
     outputs: list[TensorInfo]
-    observation_spec: dict | None = None  # {name, version, hash, size, ...} or None
+    observation_spec: dict[str, Any] | None = None  # {name, version, hash, size, ...} or None
     action_names: list[str] | None = None
-    training: dict = field(default_factory=dict)  # command, seed, algo, config...
-    metrics: dict = field(default_factory=dict)
-    reference: dict = field(default_factory=dict)  # {"inputs": {name: nested}, "outputs": {...}, "atol": float}
-    exported: dict = field(default_factory=dict)  # tool versions, opset, time
+    training: dict[str, Any] = field(default_factory=dict)  # command, seed, algo, config...
+    metrics: dict[str, Any] = field(default_factory=dict)
+    reference: dict[str, Any] = field(default_factory=dict)  # {"inputs": {name: nested}, "outputs": {...}, "atol": float}
+    exported: dict[str, Any] = field(default_factory=dict)  # tool versions, opset, time
     notes: list[str] = field(default_factory=list)
     format: str = CARD_FORMAT
 
@@ -117,7 +117,7 @@ def sha256_file(path: str | Path) -> str:
     return digest.hexdigest()
 
 
-def spec_summary(spec: Any) -> dict:
+def spec_summary(spec: Any) -> dict[str, Any]:
     """The card's view of an observation spec (``ObservationSpec`` or its ``to_dict()``)."""
     data = spec.to_dict() if hasattr(spec, "to_dict") else dict(spec)
     return {k: data[k] for k in ("name", "version", "hash", "size", "fields", "params") if k in data}

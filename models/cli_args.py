@@ -17,7 +17,7 @@ import math
 import socket
 from collections.abc import Callable
 from pathlib import Path
-from typing import TypeVar
+from typing import TypeVar, cast
 
 from models.errors import ConfigError
 
@@ -67,7 +67,7 @@ def resolve_host(host: str, port_number: int) -> str:
     except (OSError, UnicodeError) as error:
         reason = getattr(error, "strerror", None) or str(error) or type(error).__name__
         raise argparse.ArgumentTypeError(f"host {host!r} does not resolve ({reason})") from None
-    return infos[0][4][0]
+    return cast(str, infos[0][4][0])  # AF_INET: the sockaddr is (host, port)
 
 
 def bind_host(text: str) -> str:

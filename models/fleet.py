@@ -33,6 +33,7 @@ HOLD. What follows from Rover's conventions:
 from __future__ import annotations
 
 import enum
+from typing import cast
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -106,7 +107,7 @@ def rover_mode(mode: AgentMode) -> RoverMode:
 def base_mode(armed: bool, mode: AgentMode) -> int:
     """``HEARTBEAT.base_mode`` as ArduPilot Rover sets it: custom mode on, armed flag, and the
     flags its mode table implies (AUTO and RTL are auto + guided + stabilize; HOLD guided + stabilize)."""
-    flags = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    flags: int = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     if armed:
         flags |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     rover = rover_mode(mode)
@@ -123,14 +124,14 @@ def base_mode(armed: bool, mode: AgentMode) -> int:
 
 def system_status(mode: AgentMode) -> int:
     if mode == AgentMode.BOOT:
-        return mavlink.MAV_STATE_BOOT
+        return cast(int, mavlink.MAV_STATE_BOOT)
     if mode == AgentMode.DEPLETED:
-        return mavlink.MAV_STATE_EMERGENCY
+        return cast(int, mavlink.MAV_STATE_EMERGENCY)
     if mode in (AgentMode.FAILSAFE_HOLD, AgentMode.BRIDGE_LOST):
-        return mavlink.MAV_STATE_CRITICAL
+        return cast(int, mavlink.MAV_STATE_CRITICAL)
     if mode in MISSION_MODES:
-        return mavlink.MAV_STATE_ACTIVE
-    return mavlink.MAV_STATE_STANDBY
+        return cast(int, mavlink.MAV_STATE_ACTIVE)
+    return cast(int, mavlink.MAV_STATE_STANDBY)
 
 
 # Telemetry the agent streams, with default rates [Hz]; the TELEM_*_HZ parameters, MAV_CMD_SET_MESSAGE_INTERVAL

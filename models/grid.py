@@ -36,11 +36,11 @@ class OccupancyGrid:
     occupied: np.ndarray  # bool [rows, cols]
     width_m: float
     height_m: float
-    _reachable: dict = field(default_factory=dict, repr=False)  # start cell -> bool mask (static map)
+    _reachable: dict[tuple[int, int], np.ndarray] = field(default_factory=dict, repr=False)  # start cell -> bool mask (static map)
 
     @property
     def shape(self) -> tuple[int, int]:
-        return self.occupied.shape  # type: ignore[return-value]
+        return self.occupied.shape
 
     @classmethod
     def from_scenario(cls, scenario: "Scenario", inflate_m: float | None = None) -> "OccupancyGrid":

@@ -42,6 +42,7 @@ from __future__ import annotations
 import heapq
 import math
 from collections.abc import Callable, Iterable, Sequence
+from typing import cast
 
 import numpy as np
 
@@ -120,17 +121,17 @@ def moves_allowed(occupied: np.ndarray, cells: np.ndarray, move: np.ndarray | Mo
         idx = np.arange(len(rc))
 
         def blocked(r: np.ndarray, c: np.ndarray) -> np.ndarray:
-            return occ[idx, r, c]
+            return cast(np.ndarray, occ[idx, r, c])
     else:
         def blocked(r: np.ndarray, c: np.ndarray) -> np.ndarray:
-            return occ[r, c]
+            return cast(np.ndarray, occ[r, c])
     tr, tc = rc[:, 0] + d[:, 0], rc[:, 1] + d[:, 1]
     inside = (tr >= 0) & (tr < h) & (tc >= 0) & (tc < w)
     ok = inside & ~blocked(np.clip(tr, 0, h - 1), np.clip(tc, 0, w - 1))
     diagonal = (d[:, 0] != 0) & (d[:, 1] != 0)
     corner_a = blocked(np.clip(tr, 0, h - 1), rc[:, 1])
     corner_b = blocked(rc[:, 0], np.clip(tc, 0, w - 1))
-    return ok & ~(diagonal & (corner_a | corner_b))
+    return cast(np.ndarray, ok & ~(diagonal & (corner_a | corner_b)))
 
 
 def allowed_mask(occupied: np.ndarray, move: Move) -> np.ndarray:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
@@ -28,6 +29,16 @@ from models.observation import (
     move_deltas,
 )
 from models.onnx_policy import OnnxQPolicy, shipped_model
+
+if TYPE_CHECKING:
+    from models.grid import OccupancyGrid
+
+
+class RolloutTally(Protocol):
+    """What ``rollout`` counts into (``tally=``): the moves made and how many the shield replaced."""
+
+    moves: int
+    shielded: int
 
 DEFAULT_MODEL = "pdqn_general"
 
@@ -116,7 +127,7 @@ class PlanSession:
 
 def rollout(session: PlanSession, start: Cell, max_steps: int, *, occupied: np.ndarray,
             moving_now: np.ndarray | None = None, shield: bool = False, loop_visits: int | None = None,
-            tally=None) -> list[Cell]:
+            tally: RolloutTally | None = None) -> list[Cell]:
     """Roll the policy of ``session`` out from ``start`` to its goal; the cells, both included.
 
     Every move is checked against ``occupied`` by the move rule (``grid_moves``); a move
@@ -173,12 +184,12 @@ class LearnedPlanner:
         self.spec = spec
         self.policy = OnnxQPolicy.load(model_path or shipped_model(DEFAULT_MODEL), expected_spec=spec)
 
-    def session(self, grid, goal_xy: tuple[float, float]) -> PlanSession:
+    def session(self, grid: OccupancyGrid, goal_xy: tuple[float, float]) -> PlanSession:
         """A decision session toward ``goal_xy`` [m] on ``grid`` (an ``OccupancyGrid``)."""
         observer = EgocentricObserver(self.spec, grid.occupied, grid.cell_m, grid.cell_of(*goal_xy))
         return PlanSession(self.policy, observer)
 
-    def plan(self, grid, start_xy: tuple[float, float], goal_xy: tuple[float, float],
+    def plan(self, grid: OccupancyGrid, start_xy: tuple[float, float], goal_xy: tuple[float, float],
              max_steps: int | None = None) -> list[tuple[int, int]]:
         """Roll the policy out on the static map; the cells from start to goal.
 

@@ -15,19 +15,21 @@ from __future__ import annotations
 
 import socket
 import struct
+from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Any, TypeAlias, cast
 
 from pymavlink.dialects.v20 import common as mavlink
 
 from models.errors import ConfigError
-from models.signing import (START_CLOCK_SKEW_S, UNITS_PER_S, SecureMAVLink, SigningError, SigningKey, StreamStore,
-                            TimestampStore, enable_signing, now_units, state_path_for, streams_path_for)
+from models.signing import (START_CLOCK_SKEW_S, UNITS_PER_S, SecureMAVLink, SigningError, SigningKey, SigningStats,
+                            StreamStore, TimestampStore, enable_signing, now_units, state_path_for, streams_path_for)
 
 
-Message = mavlink.MAVLink_message
+Message: TypeAlias = mavlink.MAVLink_message  # Any to the type checker: pymavlink is untyped
 
 
-def _with_extensions(base: type, extra: list[tuple[str, str, str]]) -> type:
+def _with_extensions(base: Any, extra: list[tuple[str, str, str]]) -> Any:
     """A message class with the current spec's extension fields appended.
 
     Extension fields are outside CRC_EXTRA and come after every base field on the wire,
@@ -38,7 +40,7 @@ def _with_extensions(base: type, extra: list[tuple[str, str, str]]) -> type:
     fmt = bytes(base.native_format).decode() + "".join(code for _, code, _ in extra)
     n_base = len(base.fieldnames)
 
-    def __init__(self, *args, **kwargs):  # noqa: N807 - pymavlink builds messages positionally
+    def __init__(self: Any, *args: Any, **kwargs: Any) -> None:  # noqa: N807 - pymavlink builds messages positionally
         values = dict(zip(names, args[n_base:]))
         values.update({name: kwargs.pop(name) for name in names if name in kwargs})
         base.__init__(self, *args[:n_base], **kwargs)
@@ -46,11 +48,11 @@ def _with_extensions(base: type, extra: list[tuple[str, str, str]]) -> type:
         for name in names:
             setattr(self, name, values.get(name, 0))
 
-    def pack(self, mav, force_mavlink1: bool = False) -> bytes:
+    def pack(self: Any, mav: Any, force_mavlink1: bool = False) -> bytes:
         payload = cls.unpacker.pack(*(getattr(self, name) for name in cls.ordered_fieldnames))
-        return self._pack(mav, self.crc_extra, payload, force_mavlink1=force_mavlink1)
+        return cast(bytes, self._pack(mav, self.crc_extra, payload, force_mavlink1=force_mavlink1))
 
-    cls = type(base.__name__, (base,), {
+    cls: Any = type(base.__name__, (base,), {
         "fieldnames": base.fieldnames + names,
         "ordered_fieldnames": base.ordered_fieldnames + names,
         "fieldtypes": base.fieldtypes + [kind for _, _, kind in extra],
@@ -72,7 +74,7 @@ def _with_extensions(base: type, extra: list[tuple[str, str, str]]) -> type:
 MissionCurrent = _with_extensions(mavlink.MAVLink_mission_current_message, [("mission_id", "I", "uint32_t")])
 MissionCount = _with_extensions(mavlink.MAVLink_mission_count_message, [("opaque_id", "I", "uint32_t")])
 MissionAck = _with_extensions(mavlink.MAVLink_mission_ack_message, [("opaque_id", "I", "uint32_t")])
-class ProtocolVersion(mavlink.MAVLink_message):
+class ProtocolVersion(mavlink.MAVLink_message):  # type: ignore[misc]  # pymavlink is untyped: its message class is Any
     """``PROTOCOL_VERSION`` (id 300), the answer to ``MAV_CMD_REQUEST_PROTOCOL_VERSION``: in the current
     common.xml but not in pymavlink 2.4.50's, so defined here the way pymavlink generates messages."""
 
@@ -81,9 +83,9 @@ class ProtocolVersion(mavlink.MAVLink_message):
     fieldnames = ["version", "min_version", "max_version", "spec_version_hash", "library_version_hash"]
     ordered_fieldnames = list(fieldnames)
     fieldtypes = ["uint16_t", "uint16_t", "uint16_t", "uint8_t", "uint8_t"]
-    fielddisplays_by_name: dict = {}
-    fieldenums_by_name: dict = {}
-    fieldunits_by_name: dict = {}
+    fielddisplays_by_name: dict[str, str] = {}
+    fieldenums_by_name: dict[str, str] = {}
+    fieldunits_by_name: dict[str, str] = {}
     native_format = bytearray(b"<HHHBB")
     orders = [0, 1, 2, 3, 4]
     lengths = [1, 1, 1, 8, 8]
@@ -93,7 +95,8 @@ class ProtocolVersion(mavlink.MAVLink_message):
     instance_field = None
     instance_offset = -1
 
-    def __init__(self, version: int, min_version: int, max_version: int, spec_version_hash, library_version_hash) -> None:
+    def __init__(self, version: int, min_version: int, max_version: int, spec_version_hash: Iterable[int],
+                 library_version_hash: Iterable[int]) -> None:
         mavlink.MAVLink_message.__init__(self, ProtocolVersion.id, ProtocolVersion.msgname)
         self._fieldnames = ProtocolVersion.fieldnames
         self._instance_field = None
@@ -102,10 +105,10 @@ class ProtocolVersion(mavlink.MAVLink_message):
         self.spec_version_hash = list(spec_version_hash)
         self.library_version_hash = list(library_version_hash)
 
-    def pack(self, mav, force_mavlink1: bool = False) -> bytes:
+    def pack(self, mav: Any, force_mavlink1: bool = False) -> bytes:
         payload = self.unpacker.pack(self.version, self.min_version, self.max_version, *self.spec_version_hash,
                                      *self.library_version_hash)
-        return self._pack(mav, self.crc_extra, payload, force_mavlink1=force_mavlink1)
+        return cast(bytes, self._pack(mav, self.crc_extra, payload, force_mavlink1=force_mavlink1))
 
 
 mavlink.mavlink_map[ProtocolVersion.id] = ProtocolVersion
@@ -139,7 +142,7 @@ class MavCodec:
             enable_signing(self._mav, key, link_id, self._store, streams)
 
     @property
-    def signing_stats(self):
+    def signing_stats(self) -> SigningStats:
         return self._mav.signing_stats
 
     def pack(self, message: Message, peer: object = None) -> bytes:
@@ -155,7 +158,7 @@ class MavCodec:
         self._mav.seq = seq
         if self.signed:
             self._mav.signing.timestamp = max(self._mav.signing.timestamp, now_units())
-            data = message.pack(self._mav)
+            data: bytes = message.pack(self._mav)
             self._store.save(self._mav.signing.timestamp)
             self._mav.persist_streams()
         else:
@@ -272,7 +275,7 @@ class UdpEndpoint:
 
     @property
     def local_port(self) -> int:
-        return self.sock.getsockname()[1]
+        return cast(int, self.sock.getsockname()[1])
 
     def send(self, data: bytes, address: tuple[str, int] | None = None) -> bool:
         """Send one datagram to ``address`` or the peer; False if there is nobody to send to."""
@@ -287,7 +290,7 @@ class UdpEndpoint:
 
     def recv_all(self) -> list[tuple[bytes, tuple[str, int]]]:
         """Every datagram waiting now (non-blocking)."""
-        out = []
+        out: list[tuple[bytes, tuple[str, int]]] = []
         while True:
             try:
                 data, address = self.sock.recvfrom(MAX_DATAGRAM_BYTES)
@@ -308,5 +311,5 @@ class UdpEndpoint:
     def __enter__(self) -> "UdpEndpoint":
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -114,7 +115,7 @@ class MissionItem:
         )
 
     @classmethod
-    def from_wire(cls, message, origin: GeoOrigin | None = None) -> "MissionItem":
+    def from_wire(cls, message: Any, origin: GeoOrigin | None = None) -> "MissionItem":
         """From a ``MISSION_ITEM_INT`` (or legacy float ``MISSION_ITEM``); a positional item in a global
         frame is converted through ``origin`` (a ValueError without one)."""
         is_int = message.get_type() == "MISSION_ITEM_INT"

@@ -7,6 +7,8 @@ in ``ground`` build these, the agent never does (it runs the exported ONNX files
 
 from __future__ import annotations
 
+from typing import Any, cast
+
 import torch
 from torch import nn
 
@@ -31,13 +33,13 @@ class QNetwork(nn.Module):
         self.net = nn.Sequential(*layers)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.net(obs)
+        return cast(torch.Tensor, self.net(obs))
 
-    def architecture(self) -> dict:
+    def architecture(self) -> dict[str, Any]:
         return {"class": "QNetwork", "obs_dim": self.obs_dim, "n_actions": self.n_actions, "hidden": list(self.hidden)}
 
 
-def build_network(architecture: dict) -> nn.Module:
+def build_network(architecture: dict[str, Any]) -> nn.Module:
     """Rebuild a network from its ``architecture()`` dict (for checkpoints and export)."""
     kind = architecture.get("class")
     if kind == "QNetwork":

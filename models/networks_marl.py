@@ -12,6 +12,9 @@ exported to ONNX (``EnsembleMLP.member(k)`` copies member k into one).
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+from typing import Any, cast
+
 import math
 
 import torch
@@ -55,12 +58,13 @@ class EnsembleMLP(nn.Module):
         """Member ``k`` as a plain MLP (same numbers), for export."""
         net = DeterministicActor(self.in_dim, self.out_dim, self.hidden, tanh_output=self.tanh_output)
         with torch.no_grad():
-            for layer, linear in zip(self.layers, [m for m in net.net if isinstance(m, nn.Linear)]):
+            layers = cast(Iterable[EnsembleLinear], self.layers)  # a ModuleList iterates as plain Modules
+            for layer, linear in zip(layers, [m for m in net.net if isinstance(m, nn.Linear)]):
                 linear.weight.copy_(layer.weight[k].T)
                 linear.bias.copy_(layer.bias[k, 0])
         return net
 
-    def architecture(self) -> dict:
+    def architecture(self) -> dict[str, Any]:
         return {"class": "EnsembleMLP", "members": self.members, "in_dim": self.in_dim, "out_dim": self.out_dim,
                 "hidden": list(self.hidden), "tanh_output": self.tanh_output}
 
@@ -82,10 +86,10 @@ class DeterministicActor(nn.Module):
         self.net = nn.Sequential(*layers)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.net(obs)
+        return cast(torch.Tensor, self.net(obs))
 
 
-def build_marl_network(architecture: dict) -> nn.Module:
+def build_marl_network(architecture: dict[str, Any]) -> nn.Module:
     from models.errors import ArchitectureError
 
     if architecture.get("class") != "EnsembleMLP":

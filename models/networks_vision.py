@@ -22,6 +22,8 @@ out (no ``nn.TransformerEncoder``), which keeps the ONNX graph plain: no fused f
 
 from __future__ import annotations
 
+from typing import Any, cast
+
 import math
 
 import torch
@@ -53,7 +55,7 @@ class Attention(nn.Module):
         qkv = self.qkv(x).reshape(b, t, 3, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
         q, k, v = qkv[0], qkv[1], qkv[2]  # [B, heads, T, d_head]
         weights = torch.softmax(q @ k.transpose(-2, -1) / math.sqrt(d // self.heads), dim=-1)
-        return self.proj((weights @ v).transpose(1, 2).reshape(b, t, d))
+        return cast(torch.Tensor, self.proj((weights @ v).transpose(1, 2).reshape(b, t, d)))
 
 
 class EncoderBlock(nn.Module):
@@ -69,7 +71,7 @@ class EncoderBlock(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         x = x + self.drop(self.attn(self.norm1(x)))
-        return x + self.drop(self.mlp(self.norm2(x)))
+        return cast(torch.Tensor, x + self.drop(self.mlp(self.norm2(x))))
 
 
 class ViTDetector(nn.Module):
@@ -101,7 +103,7 @@ class ViTDetector(nn.Module):
         out = self.head(self.norm(z[:, 0]))
         return out[:, :N_SECTORS], out[:, N_SECTORS:]
 
-    def architecture(self) -> dict:
+    def architecture(self) -> dict[str, Any]:
         return {"class": "ViTDetector", **self.config}
 
 
@@ -127,11 +129,11 @@ class TinyCNN(nn.Module):
         out = self.head(self.features(_to_chw(x, self.height, self.width) - 0.5))
         return out[:, :N_SECTORS], out[:, N_SECTORS:]
 
-    def architecture(self) -> dict:
+    def architecture(self) -> dict[str, Any]:
         return {"class": "TinyCNN", **self.config}
 
 
-def build_detector(architecture: dict) -> nn.Module:
+def build_detector(architecture: dict[str, Any]) -> nn.Module:
     arch = dict(architecture)
     kind = arch.pop("class", None)
     if kind == "ViTDetector":

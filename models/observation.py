@@ -40,6 +40,7 @@ import hashlib
 import json
 import math
 from dataclasses import dataclass, field
+from typing import Any, cast
 
 import numpy as np
 
@@ -75,7 +76,7 @@ class ObservationSpec:
     def size(self) -> int:
         return sum(f.size for f in self.fields)
 
-    def param(self, key: str) -> object:
+    def param(self, key: str) -> Any:  # the value given to the spec: an int, float, str or list
         return dict(self.params)[key]
 
     def slice_of(self, name: str) -> slice:
@@ -87,7 +88,7 @@ class ObservationSpec:
             start += f.size
         raise ObservationError(f"spec {self.name} v{self.version} has no field {name!r}")
 
-    def canonical(self) -> dict:
+    def canonical(self) -> dict[str, Any]:
         """What the hash covers: name, version, field names and sizes, parameters."""
         return {
             "name": self.name,
@@ -102,7 +103,7 @@ class ObservationSpec:
         text = json.dumps(self.canonical(), sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         out = self.canonical()
         out["hash"] = self.hash
         out["size"] = self.size
@@ -296,7 +297,7 @@ class EgocentricObserver:
             prev[None],
             np.array([stay if previous_move is None else previous_move]),
         )
-        return obs[0]
+        return cast(np.ndarray, obs[0])
 
 
 PAPER2_V1 = paper2_spec()

@@ -37,7 +37,7 @@ class OnnxActor(OnnxModel):
 
     @classmethod
     def load(cls, path: str | Path, expected_spec: Any = COOP_V1, card_path: str | Path | None = None) -> "OnnxActor":
-        return super().load(path, expected_spec=expected_spec, card_path=card_path)  # type: ignore[return-value]
+        return super().load(path, expected_spec=expected_spec, card_path=card_path)
 
     def action(self, obs: np.ndarray) -> np.ndarray:
         """Actions ``[N, 2]`` in [-1, 1] for observations ``[N, obs_dim]`` (or ``[2]`` for one ``[obs_dim]``)."""
@@ -45,7 +45,7 @@ class OnnxActor(OnnxModel):
         single = x.ndim == 1
         if x.shape[-1] != self.obs_dim:
             raise ModelError(self.path, f"observation has {x.shape[-1]} values, the actor takes {self.obs_dim}")
-        out = self.session.run(None, {self._input: x[None] if single else x})[0]
+        out: np.ndarray = self.session.run(None, {self._input: x[None] if single else x})[0]
         return out[0] if single else out
 
     def wheel_speeds_radps(self, obs: np.ndarray) -> tuple[float, float]:

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -58,12 +58,12 @@ def preprocess(rgb: np.ndarray, spec: ObservationSpec = CAMERA_RGB_V1) -> np.nda
 
 
 def _sigmoid(x: np.ndarray) -> np.ndarray:
-    return 1.0 / (1.0 + np.exp(-x))
+    return cast(np.ndarray, 1.0 / (1.0 + np.exp(-x)))
 
 
 def _softmax(x: np.ndarray) -> np.ndarray:
     e = np.exp(x - x.max(axis=-1, keepdims=True))
-    return e / e.sum(axis=-1, keepdims=True)
+    return cast(np.ndarray, e / e.sum(axis=-1, keepdims=True))
 
 
 @dataclass(frozen=True)
@@ -98,7 +98,7 @@ class OnnxDetector(OnnxModel):
 
     @classmethod
     def load(cls, path: str | Path, expected_spec: Any = CAMERA_RGB_V1, card_path: str | Path | None = None) -> "OnnxDetector":
-        return super().load(path, expected_spec=expected_spec, card_path=card_path)  # type: ignore[return-value]
+        return super().load(path, expected_spec=expected_spec, card_path=card_path)
 
     def predict(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Preprocessed frames ``[N, H*W*3]`` -> (sector probabilities [N, 3], distance-bin probabilities [N, 5])."""

@@ -20,7 +20,7 @@ and leaves the robot computer's other cores alone.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 
@@ -42,7 +42,7 @@ def _dtype_name(ort_type: str) -> str:
     return table.get(ort_type, ort_type)
 
 
-def _shape(ort_shape: list) -> tuple:
+def _shape(ort_shape: list[Any]) -> tuple[int | str, ...]:
     return tuple(d if isinstance(d, int) else "batch" for d in ort_shape)
 
 
@@ -57,7 +57,7 @@ class OnnxModel:
         self.output_names = [t.name for t in card.outputs]
 
     @classmethod
-    def load(cls, path: str | Path, expected_spec: Any = None, card_path: str | Path | None = None) -> "OnnxModel":
+    def load(cls, path: str | Path, expected_spec: Any = None, card_path: str | Path | None = None) -> Self:
         import onnxruntime as ort
 
         path = Path(path)
@@ -159,7 +159,7 @@ class OnnxQPolicy(OnnxModel):
         """Q-values ``[N, n_actions]`` for observations ``[N, obs_dim]`` (or one ``[obs_dim]``)."""
         x = np.asarray(obs, dtype=np.float32)
         single = x.ndim == 1
-        out = self.session.run(None, {self._input: x[None] if single else x})[0]
+        out: np.ndarray = self.session.run(None, {self._input: x[None] if single else x})[0]
         return out[0] if single else out
 
     def act(self, obs: np.ndarray) -> int:

@@ -9,6 +9,8 @@ hand-written one, and ``yaml.safe_dump(scenario.document)`` saves it.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from models.errors import ScenarioError
@@ -17,7 +19,7 @@ from models.scenario import Scenario, load_document
 MAX_DRAWS = 200
 
 
-def _draw_document(rng: np.random.Generator, seed: int, robots: int) -> dict:
+def _draw_document(rng: np.random.Generator, seed: int, robots: int) -> dict[str, Any]:
     width = float(np.round(rng.uniform(2.0, 3.0), 2))
     height = float(np.round(rng.uniform(1.5, 2.5), 2))
     margin = 0.15

@@ -48,6 +48,7 @@ import struct
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -285,10 +286,10 @@ class SigningStats:
         return self.unsigned_rejected + self.bad_signature + self.replayed + self.stale_stream + self.before_start
 
 
-class SecureMAVLink(mavlink.MAVLink):
+class SecureMAVLink(mavlink.MAVLink):  # type: ignore[misc]  # pymavlink is untyped: its MAVLink is Any
     """pymavlink's MAVLink with the signature checked before the timestamp is accepted."""
 
-    def __init__(self, *args, **kwargs) -> None:
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self.signing_stats = SigningStats()
         self._sign_unpack = struct.Struct("<IH")
@@ -342,7 +343,7 @@ def enable_signing(mav: SecureMAVLink, key: SigningKey, link_id: int, store: Tim
     """
     stats = mav.signing_stats
 
-    def allow_unsigned(_mav, msg_id: int) -> bool:
+    def allow_unsigned(_mav: Any, msg_id: int) -> bool:
         # pymavlink asks this for unsigned packets and for signed ones that failed our check
         signed_but_failed, mav.failed_signature = mav.failed_signature, False
         if msg_id in UNSIGNED_ALLOWED and not signed_but_failed:

@@ -10,7 +10,7 @@ user sees.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NoReturn
 
 from models.constants import EPUCK
 from models.errors import ScenarioError
@@ -44,10 +44,10 @@ class _Reader:
         self.path = path
         if not isinstance(value, dict):
             self.fail(f"expected a mapping, got {type(value).__name__}")
-        self.value: dict = value
+        self.value: dict[str, Any] = value
         self.used: set[str] = set()
 
-    def fail(self, reason: str, key: str | None = None) -> None:
+    def fail(self, reason: str, key: str | None = None) -> NoReturn:
         where = f"{self.path}.{key}" if key and self.path else (key or self.path)
         raise ScenarioError(self.source, where, reason)
 
@@ -237,7 +237,7 @@ def _obstacles(top: _Reader, arena: Arena) -> list[Obstacle]:
 
 def _obstacle(r: _Reader, arena: Arena) -> Obstacle:
     kind = r.string("kind", choices=("box", "cylinder"))
-    common = dict(
+    common: dict[str, Any] = dict(
         id=r.string("id"),
         kind=kind,
         x_m=r.quantity("x_m"),
@@ -402,7 +402,7 @@ def _tasks(top: _Reader, clutter_by_id: dict[str, ClutterItem], clutter: list[Cl
 def _task(r: _Reader, clutter_by_id: dict[str, ClutterItem]) -> Task:
     kind = r.string("kind", "visit", choices=("visit", "collect"))
     tid = r.string("id")
-    common = dict(
+    common: dict[str, Any] = dict(
         service_s=r.quantity("service_s", 0.0, minimum=0.0),
         earliest_s=r.quantity("earliest_s", 0.0, minimum=0.0),
         deadline_s=r.quantity("deadline_s", None, positive=True),

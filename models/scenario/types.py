@@ -9,11 +9,14 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from models.constants import EPUCK
 from models.errors import ScenarioError
 from models.geo import DEFAULT_ORIGIN, GeoOrigin
+
+if TYPE_CHECKING:  # models.grid imports this module's types for its own annotations
+    from models.grid import OccupancyGrid
 
 
 @dataclass(frozen=True)
@@ -188,7 +191,7 @@ class Scenario:
     origin: GeoOrigin = DEFAULT_ORIGIN  # where the arena's (0, 0) corner is on the Earth (``models.geo``)
     seed: int = 0
     description: str = ""
-    document: dict = field(default_factory=dict, compare=False, hash=False, repr=False)
+    document: dict[str, Any] = field(default_factory=dict, compare=False, hash=False, repr=False)
 
     def charger(self, charger_id: str) -> Charger:
         return next(c for c in self.chargers if c.id == charger_id)
@@ -214,7 +217,7 @@ class Scenario:
         return replace(self, robots=self.robots[:count])
 
     @functools.cached_property
-    def grid(self) -> "OccupancyGrid":  # noqa: F821 - imported lazily below
+    def grid(self) -> OccupancyGrid:
         """The occupancy grid inflated by the robot radius (computed once)."""
         from models.grid import OccupancyGrid
 
