@@ -41,7 +41,7 @@ import socket
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import TypeVar, cast
+from typing import Any, TypeVar, cast
 
 from models.errors import ConfigError
 
@@ -222,13 +222,16 @@ def fraction(text: str) -> float:
 class _OldSpelling(argparse.Action):
     """An option string kept for a renamed flag: it does what the new flag does, after a warning."""
 
-    def __init__(self, option_strings: list[str], dest: str, target: argparse.Action, new: str, **_ignored) -> None:
+    def __init__(self, option_strings: list[str], dest: str, target: argparse.Action, new: str,
+                 **_ignored: Any) -> None:
+        kind = target.type if not isinstance(target.type, str) else None  # a registered type name: not ours
         super().__init__(option_strings, target.dest, nargs=target.nargs, const=target.const,
-                         default=argparse.SUPPRESS, type=target.type, choices=target.choices,
+                         default=argparse.SUPPRESS, type=kind, choices=target.choices,
                          help=argparse.SUPPRESS, metavar=target.metavar)
         self.target, self.new = target, new
 
-    def __call__(self, parser, namespace, values, option_string=None) -> None:
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
+                 option_string: str | None = None) -> None:
         log = logging.getLogger(__name__)
         if not logging.getLogger().handlers:  # parsing comes before the command's logs.setup()
             from models import logs

@@ -33,14 +33,14 @@ def add_argument(parser: argparse.ArgumentParser, default: str = DEFAULT_LEVEL) 
                              "(default: %(default)s)")
 
 
-class _StderrHandler(logging.StreamHandler):
+class _StderrHandler(logging.StreamHandler):  # type: ignore[type-arg]
     """Writes to whatever ``sys.stderr`` is when a record comes (pytest's capture, a redirect),
     not to the stream that was current at set-up, which may be closed by then."""
 
     def __init__(self) -> None:
         super().__init__()
 
-    @property  # type: ignore[override]
+    @property
     def stream(self) -> TextIO:
         return sys.stderr
 
@@ -59,11 +59,11 @@ def setup(level: str = DEFAULT_LEVEL, stream: TextIO | None = None) -> None:
     if level not in LEVELS:
         raise ValueError(f"log level {level!r} is not one of {', '.join(LEVELS)}")
     root = logging.getLogger()
-    for handler in list(root.handlers):
-        if getattr(handler, "_epuck_fleet", False):
-            root.removeHandler(handler)
-    handler = _StderrHandler() if stream is None else logging.StreamHandler(stream)
-    handler._epuck_fleet = True  # type: ignore[attr-defined]
+    for previous in list(root.handlers):
+        if getattr(previous, "_epuck_fleet", False):
+            root.removeHandler(previous)
+    handler: logging.Handler = _StderrHandler() if stream is None else logging.StreamHandler(stream)
+    setattr(handler, "_epuck_fleet", True)  # noqa: B010  (marks the handler this module installed)
     handler.setFormatter(logging.Formatter(FORMAT))
     root.addHandler(handler)
     # Our packages at the chosen level; everybody else's (onnxscript, flwr, matplotlib) only

@@ -30,7 +30,7 @@ ALLOWED: dict[str, dict[str, str]] = {
         "pymavlink": "the table (fleet, mavlink_io, mission_items, signing)",
         "onnxruntime": "the table (onnx_policy: the torch-free runtime wrappers)",
         "torch": "the table, only in ONLY_IN['models']['torch']",
-        "yaml": "scenario.py loads the scenario YAML files (not in the table)",
+        "yaml": "scenario/loading.py loads the scenario YAML files (not in the table)",
     },
     "twin": {
         "twin": "itself",

@@ -28,6 +28,7 @@ from typing import Callable
 import cv2
 
 from models.constants import EPUCK
+from models.durable import write_atomic
 from models.bridge import TWIN_COMPONENT, TickSensors, encode_tick, wheel_speeds_from
 from models.mavlink_io import MavCodec, UdpEndpoint, UdpUrl, mavlink
 from twin.world import World
@@ -91,8 +92,9 @@ class LockstepBridge:
         return {rid: link.endpoint.local_port for rid, link in self.links.items()}
 
     def write_ports_file(self, path: Path) -> None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps({str(rid): port for rid, port in self.ports.items()}) + "\n")
+        """Write ``{robot id: bridge port}`` atomically: whoever waits for the file to appear
+        (the demo, the tests) never reads it half written."""
+        write_atomic(path, (json.dumps({str(rid): port for rid, port in self.ports.items()}) + "\n").encode())
 
     # -- one tick ----------------------------------------------------------------------
 
