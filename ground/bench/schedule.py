@@ -1,7 +1,10 @@
 """``python -m ground bench schedule [--quick] --json PATH``: MOPFOA against the baselines.
 
-Families ``10x2``, ``30x3`` and ``60x5`` (tasks x robots; ``instance.generate_instance``),
-10 seeds each (2 in ``--quick``). Per instance and seed every algorithm gets the same
+Families ``10x2``, ``30x3``, ``60x5`` and ``100x8`` (tasks x robots;
+``instance.generate_instance``), 10 seeds each (2 in ``--quick``; ``QUICK_FAMILY_SEEDS``
+may give a family fewer, and the output says so). Instances come from seeds 0-9; the
+default ``mopfoa`` (``mopfoa_routes``) was tuned only on seeds 1000-1019
+(``mopfoa_routes.TUNING_SEEDS``), never on these, and the output says that too. Per instance and seed every algorithm gets the same
 initial population (eq. 1-2 from the seed) and the same evaluation budget (enforced by
 the ``Evaluator``; 4040 = 40 x (1 + 2 x 50), or 840 in ``--quick``). Fronts are scored
 against the union of all algorithms' fronts on that instance: normalised hypervolume
@@ -10,7 +13,13 @@ median and IQR over seeds, and wall time.
 
 Figures (a flat dict, written as JSON by the CLI): ``hv_median.<family>.<algorithm>``,
 ``hv_iqr...``, ``igdplus_median...``, ``igdplus_iqr...``, ``time_s_median...``,
-``mopfoa_hv_minus_nsga2.<family>`` (and ``mopfoa_elitist_...``), ``mopfoa_time_s_50x5``
+``mopfoa_hv_minus_nsga2.<family>`` (and ``mopfoa_elitist_...``),
+``mopfoa_over_best_baseline_hv.<family>`` (mopfoa's median HV over the best median HV of
+every other algorithm in the same run, ``mopfoa-paper`` and its ablations included; goal
+>= 1), ``pyvrp_gap.<family>`` (median over the family's instances of mopfoa's shortest
+feasible ``path_m`` over PyVRP's total distance on the same instance,
+``vrp_reference``; inf where mopfoa has no feasible schedule; goal <= 1.05; left out with
+a printed line when pyvrp is not installed), ``mopfoa_time_s_50x5`` (goal <= 2 s)
 (median over 5 seeded 50-task, 5-robot instances of one MOPFOA run at the default
 budget, building the instance's distance matrix excluded; ``..._max`` the slowest) and
 ``instance_build_s_50x5`` (that matrix). Samples are instances: one per seed per family,
@@ -19,6 +28,7 @@ five for the 50 x 5 timings.
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -27,17 +37,24 @@ from ground.bench.result import BenchResult
 from ground.scheduling.algorithms import ALGORITHMS, DEFAULT_BUDGET, DEFAULT_POPULATION
 from ground.scheduling.indicators import feasible_front, igd_plus, normalised_hypervolume, reference_front
 from ground.scheduling.instance import generate_instance
-from ground.scheduling.mopfoa import initial_population, mopfoa
+from ground.scheduling.mopfoa import initial_population
+from ground.scheduling.mopfoa_routes import TUNING_SEEDS
 from ground.scheduling.problem import Evaluator
 
-FAMILIES = ((10, 2), (30, 3), (60, 5))
+FAMILIES = ((10, 2), (30, 3), (60, 5), (100, 8))
 FULL_SEEDS = 10
 QUICK_SEEDS = 2
+QUICK_FAMILY_SEEDS = {"100x8": 1}  # --quick: fewer seeds for these families, to stay within about a minute
 QUICK_BUDGET = DEFAULT_POPULATION * (1 + 2 * 10)  # 840
+DEFAULT = "mopfoa"
+GOALS = {"mopfoa_over_best_baseline_hv": 1.0, "pyvrp_gap": 1.05, "mopfoa_time_s_50x5": 2.0}
+TUNING_NOTE = (f"mopfoa was tuned only on generated instances with seeds {TUNING_SEEDS.start}-{TUNING_SEEDS.stop - 1}; "
+               "the benchmark's instances use seeds 0-9, none of which it was tuned on")
 
 
 def run_instance(n_tasks: int, n_robots: int, seed: int, budget: int, algorithms=None) -> dict[str, dict[str, float]]:
-    """Every algorithm on one instance: {algorithm: {hv, igdplus, time_s, n_eval, front_size}}."""
+    """Every algorithm on one instance: {algorithm: {hv, igdplus, time_s, n_eval, front_size,
+    min_path_m}} (``min_path_m``: the shortest feasible ``path_m`` of its front, inf if none)."""
     inst = generate_instance(n_tasks, n_robots, seed)
     X0 = initial_population(inst.n_var, DEFAULT_POPULATION, seed)
     fronts, runs = {}, {}
@@ -51,7 +68,22 @@ def run_instance(n_tasks: int, n_robots: int, seed: int, budget: int, algorithms
     return {name: {"hv": normalised_hypervolume(fronts[name], ideal, nadir),
                    "igdplus": igd_plus(fronts[name], ref, ideal, nadir),
                    "time_s": runs[name].time_s, "n_eval": float(runs[name].n_eval),
-                   "front_size": float(len(fronts[name]))} for name in fronts}
+                   "front_size": float(len(fronts[name])),
+                   "min_path_m": float(fronts[name][:, 1].min()) if len(fronts[name]) else float("inf")}
+            for name in fronts}
+
+
+def pyvrp_path_m(n_tasks: int, n_robots: int, seed: int) -> float | None:
+    """PyVRP's total distance on the benchmark instance, or None when pyvrp is not installed."""
+    from ground.scheduling.errors import SchedulingError
+    from ground.scheduling.vrp_reference import solve_path
+
+    try:
+        return solve_path(generate_instance(n_tasks, n_robots, seed), seed=seed).path_m
+    except SchedulingError as error:
+        if "needs pyvrp" in str(error):
+            return None
+        raise
 
 
 def _iqr(values) -> float:
@@ -72,7 +104,7 @@ def time_mopfoa_50x5(budget: int, instances: int = TIMING_INSTANCES) -> tuple[fl
         inst = generate_instance(50, 5, seed=seed)
         builds.append(time.perf_counter() - t0)
         X0 = initial_population(inst.n_var, DEFAULT_POPULATION, seed)
-        times.append(mopfoa(Evaluator(inst, budget=budget), X0, budget, seed).time_s)
+        times.append(ALGORITHMS[DEFAULT](Evaluator(inst, budget=budget), X0, budget, seed).time_s)
     return float(np.median(times)), float(np.max(times)), float(np.median(builds))
 
 
@@ -83,12 +115,19 @@ def run(quick: bool) -> BenchResult:
     seeds = QUICK_SEEDS if quick else FULL_SEEDS
     budget = QUICK_BUDGET if quick else DEFAULT_BUDGET
     figures: dict[str, float] = {"budget": float(budget), "seeds": float(seeds), "population": float(DEFAULT_POPULATION)}
+    samples: dict[str, int] = {}
+    notes: dict[str, str] = {"mopfoa_tuning": TUNING_NOTE}
     print(f"schedule benchmark: {len(FAMILIES)} families x {seeds} seeds, budget {budget} evaluations, "
           f"population {DEFAULT_POPULATION}")
+    print(TUNING_NOTE)
+    fewer = {f: n for f, n in QUICK_FAMILY_SEEDS.items() if quick and n < seeds}
+    if fewer:
+        print("--quick: fewer seeds for " + ", ".join(f"{f} ({n})" for f, n in fewer.items()))
     for n_tasks, n_robots in FAMILIES:
         family = f"{n_tasks}x{n_robots}"
+        family_seeds = fewer.get(family, seeds)
         t0 = time.perf_counter()
-        per_seed = [run_instance(n_tasks, n_robots, seed, budget) for seed in range(seeds)]
+        per_seed = [run_instance(n_tasks, n_robots, seed, budget) for seed in range(family_seeds)]
         print(f"\n{family} ({n_tasks} tasks, {n_robots} robots), {time.perf_counter() - t0:.0f} s")
         print(f"  {'algorithm':<16} {'HV median':>9} {'IQR':>6}  {'IGD+ median':>11} {'IQR':>6}  "
               f"{'time s':>7} {'evals':>6} {'front':>5}")
@@ -109,13 +148,37 @@ def run(quick: bool) -> BenchResult:
             gap = figures[f"hv_median.{family}.{name}"] - figures[f"hv_median.{family}.nsga2"]
             figures[f"{name.replace('-', '_')}_hv_minus_nsga2.{family}"] = gap
             print(f"  {name} - nsga2 median HV: {gap:+.3f}")
-    samples = {name: seeds for name in figures if "." in name}  # per family and algorithm: one instance per seed
+        best_other = max((n for n in ALGORITHMS if n != DEFAULT), key=lambda n: figures[f"hv_median.{family}.{n}"])
+        best_hv = figures[f"hv_median.{family}.{best_other}"]
+        ratio = figures[f"hv_median.{family}.{DEFAULT}"] / best_hv if best_hv > 0 else float("inf")
+        figures[f"mopfoa_over_best_baseline_hv.{family}"] = ratio
+        notes[f"mopfoa_over_best_baseline_hv.{family}"] = f"best other: {best_other}; {TUNING_NOTE}"
+        print(f"  mopfoa / best other ({best_other}) median HV: {ratio:.3f} (goal >= 1): "
+              f"{'met' if ratio >= GOALS['mopfoa_over_best_baseline_hv'] else 'MISSED'}")
+        t1 = time.perf_counter()
+        vrp = [pyvrp_path_m(n_tasks, n_robots, seed) for seed in range(family_seeds)]
+        if any(v is None for v in vrp):
+            print("  pyvrp is not installed (pip install pyvrp==0.14.1): no pyvrp_gap")
+        else:
+            gaps = [s[DEFAULT]["min_path_m"] / v for s, v in zip(per_seed, vrp)]
+            gap = float(np.median(gaps))
+            figures[f"pyvrp_gap.{family}"] = gap
+            figures[f"pyvrp_path_m_median.{family}"] = float(np.median(vrp))
+            notes[f"pyvrp_gap.{family}"] = ("median over instances of mopfoa's shortest feasible path_m / PyVRP's total "
+                                            "distance (PyVRP: no batteries, turns, earliest starts or deadlines)")
+            print(f"  mopfoa's shortest feasible path / PyVRP's ({time.perf_counter() - t1:.0f} s): median {gap:.3f} "
+                  f"(per seed {', '.join(f'{g:.3f}' for g in gaps)}; goal <= {GOALS['pyvrp_gap']}): "
+                  f"{'met' if gap <= GOALS['pyvrp_gap'] else 'MISSED'}")
+        samples.update({name: family_seeds for name in figures if name.endswith(f".{family}")
+                        or f".{family}." in name})  # one instance per seed
     mopfoa_s, slowest_s, build_s = time_mopfoa_50x5(DEFAULT_BUDGET)
     figures["mopfoa_time_s_50x5"] = mopfoa_s
     figures["mopfoa_time_s_50x5_max"] = slowest_s
     figures["instance_build_s_50x5"] = build_s
     samples.update(dict.fromkeys(("mopfoa_time_s_50x5", "mopfoa_time_s_50x5_max", "instance_build_s_50x5"), TIMING_INSTANCES))
     print(f"\nMOPFOA on 50 tasks x 5 robots at the default budget ({DEFAULT_BUDGET} evaluations), 5 instances: "
-          f"median {mopfoa_s:.2f} s, slowest {slowest_s:.2f} s (goal <= 2 s); building an instance's distance "
-          f"matrix: {build_s:.2f} s")
-    return BenchResult(figures, samples)
+          f"median {mopfoa_s:.2f} s, slowest {slowest_s:.2f} s (goal <= 2 s: "
+          f"{'met' if mopfoa_s <= GOALS['mopfoa_time_s_50x5'] else 'MISSED'}; load average "
+          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs); building an instance's distance matrix: {build_s:.2f} s")
+    notes["mopfoa_time_s_50x5"] = f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs when timed"
+    return BenchResult(figures, samples, notes)

@@ -17,11 +17,17 @@
   C = T/25 cycles, p1 = 1 - t/T, p2 = p1 + (1 - p1)/2; greedy. One evaluation per
   non-root member per iteration.
 - **Random search**: the initial population, then uniform samples up to the budget.
-- **NSGA-II** and **MOEA/D** from pymoo with their default operators (SBX + polynomial
-  mutation; MOEA/D with Tchebycheff decomposition and the Riesz s-energy reference
+- **NSGA-II**, **AGE-MOEA** (Panichella, "An adaptive evolutionary algorithm based on
+  non-Euclidean geometry for many-objective optimization", GECCO 2019), **SMS-EMOA**
+  (Beume, Naujoks, Emmerich, "SMS-EMOA: multiobjective selection based on dominated
+  hypervolume", EJOR 181(3), 2007) and **MOEA/D** from pymoo with their default operators
+  (SBX + polynomial mutation; SMS-EMOA's survival drops the least hypervolume contributor
+  of the last front; MOEA/D with Tchebycheff decomposition and the Riesz s-energy reference
   directions, as many as the population). pymoo's own ``("n_eval", budget)`` termination
   keeps the budget (with the budget a multiple of the population it lands on it exactly;
-  the count is reported). pymoo's MOEA/D takes no constraints, so it optimises the
+  the count is reported). pymoo's AGE-MOEA imports numba only to compile three small
+  helpers; where numba is not installed (it is no dependency of this project) they run
+  as plain numpy (``_pymoo_age``: same results, slower). pymoo's MOEA/D takes no constraints, so it optimises the
   objectives plus a static penalty (1000 x total violation); its final population is then
   read out with the true objectives and constraints.
 
@@ -163,6 +169,48 @@ def nsga2(evaluator: Evaluator, X0: np.ndarray, budget: int, seed: int) -> RunRe
     algorithm = NSGA2(pop_size=len(X0), sampling=np.asarray(X0, dtype=float))
     res = minimize(problem, algorithm, ("n_eval", budget), seed=seed, verbose=False)
     return _pymoo_result("nsga2", problem, res, start)
+
+
+def _pymoo_age():
+    """pymoo's ``AGEMOEA`` class, importable without numba: its module asks numba for a
+    ``jit`` decorator and three dtypes only, so a stand-in gives it plain numpy ones."""
+    import importlib
+    import sys
+    import types
+
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        stub = types.ModuleType("numba")
+        stub.jit = lambda *args, **kwargs: (lambda f: f)
+        stub.intp, stub.boolean, stub.float64 = np.intp, np.bool_, np.float64
+        sys.modules["numba"] = stub
+        try:
+            return importlib.import_module("pymoo.algorithms.moo.age").AGEMOEA
+        finally:
+            del sys.modules["numba"]
+    return importlib.import_module("pymoo.algorithms.moo.age").AGEMOEA
+
+
+def age_moea(evaluator: Evaluator, X0: np.ndarray, budget: int, seed: int) -> RunResult:
+    from pymoo.optimize import minimize
+
+    start = time.perf_counter()
+    problem = SchedulingProblem(evaluator.instance, evaluator.policy)  # pymoo's termination keeps the budget
+    algorithm = _pymoo_age()(pop_size=len(X0), sampling=np.asarray(X0, dtype=float))
+    res = minimize(problem, algorithm, ("n_eval", budget), seed=seed, verbose=False)
+    return _pymoo_result("age-moea", problem, res, start)
+
+
+def sms_emoa(evaluator: Evaluator, X0: np.ndarray, budget: int, seed: int) -> RunResult:
+    from pymoo.algorithms.moo.sms import SMSEMOA
+    from pymoo.optimize import minimize
+
+    start = time.perf_counter()
+    problem = SchedulingProblem(evaluator.instance, evaluator.policy)  # pymoo's termination keeps the budget
+    algorithm = SMSEMOA(pop_size=len(X0), sampling=np.asarray(X0, dtype=float))
+    res = minimize(problem, algorithm, ("n_eval", budget), seed=seed, verbose=False)
+    return _pymoo_result("sms-emoa", problem, res, start)
 
 
 _REF_DIRS: dict[tuple[int, int], np.ndarray] = {}

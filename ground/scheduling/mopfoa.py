@@ -1,5 +1,9 @@
 """MOPFOA, the Multi-Objective PumaFish Optimization Algorithm (first paper, sect. 4.1, eq. 1-8).
 
+This is the paper's algorithm on random keys, registered as ``mopfoa-paper`` and kept as it
+is for the seed's table; the default scheduler ``mopfoa`` is the route version in
+``mopfoa_routes`` (same phases, a representation and moves for routing).
+
 The paper's algorithm, written for one scalar objective E, is:
 
 - eq. 1-2: a population Y of M members, y[j, d] = lb[d] + t * (ub[d] - lb[d]), t ~ U[0, 1];
@@ -185,7 +189,7 @@ def mopfoa(evaluator: Evaluator, X0: np.ndarray, budget: int, seed: int, phases:
     if name:
         label = name
     elif tuple(phases) == PHASES:
-        label = "mopfoa-elitist" if elitist else "mopfoa"
+        label = "mopfoa-elitist" if elitist else "mopfoa-paper"
     else:
         label = f"{'-'.join(phases)}-only"
     return state.result(label, start)

@@ -1,0 +1,212 @@
+"""MOPFOA on routes, the default scheduler (``mopfoa``): the paper's two phases, on schedules.
+
+The paper's algorithm (eq. 1-8) is ``mopfoa.mopfoa``, registered as ``mopfoa-paper`` and
+left exactly as it was. On random keys it loses to random search on 60 tasks (the
+schedule benchmark): a move of every key by eq. 5 or 7 reassigns and reorders nearly
+every task at once, so nothing a member has learnt survives. This version keeps the
+paper's structure, a population of M members, each iteration a Puma exploration phase
+(eq. 4-6) and a Pufferfish exploitation phase (eq. 7-8), each with its greedy acceptance,
+2 M evaluations per iteration, and changes what a position is and how it moves.
+
+Departures from the paper (the interpretations 3-9 of ``mopfoa`` still hold where not
+replaced here):
+
+1. **Representation.** A member is a schedule: one ordered task list per robot
+   (``routes``), not a vector of 2n keys. It is evaluated by encoding it to keys
+   (``decoder.encode_routes``, exact: the keys decode to the same routes), so the
+   ``Evaluator`` counts every evaluation, the decoder inserts the charging stops and the
+   result is a ``RunResult`` like any other's.
+2. **Initial population (eq. 1-2).** Of the shared initial population X0, each member's
+   robot assignment is kept and its visiting order rebuilt nearest-neighbour first from
+   the robot's start (a uniform random order is a random tour, which no budget repairs);
+   the first ``SEED_SHARE`` of the members are replaced by cheapest-insertion
+   constructions (``routes.insertion_routes``) whose balance weight runs geometrically
+   from 0 (pure path) to ``MAX_BALANCE`` (even work), in seeded random task orders, so
+   the population starts spread from the short-path end to the short-makespan end.
+   These constructions read the distance matrix only, as the greedy and auction
+   heuristics do; the M initial members are M evaluations, as in the paper.
+3. **Puma exploration (eq. 5).** ``y + t (PQ - J y)`` moves y towards the better member PQ
+   by a fraction t. On routes: J times (J in {1, 2}, interpretation 1), a stretch of a
+   random robot's route in PQ, ``t`` of that route long (t ~ U[0, 1], at least one task),
+   is copied into y with its robot and order; its tasks leave their places in y and the
+   stretch goes where it adds the fewest metres in that robot's route
+   (``routes.copy_segment``): a crossover-like step towards PQ. PQ is chosen as in eq. 4
+   and interpretations 3-4 (a random member that dominates y, else a random archive
+   member other than y).
+4. **Pufferfish exploitation (eq. 7).** ``y + (1 - 2t)(ub - lb) / r`` is a perturbation of
+   size |1 - 2t| that shrinks with 1/r. On routes: ``1 + floor(|1 - 2t| K0 / r)`` moves,
+   K0 = ``PERTURB_FRACTION`` of the tasks (at least 1), each drawn uniformly from the
+   local-search moves of ``routes.MOVES``: relocate next to a near task (within a route
+   or to another robot), swap with a near task, 2-opt within a route / 2-opt* between
+   two, or-opt of a chain of 2-3, a task of the longest route to its cheapest place in
+   another (moving work between robots), and cheapest reinsertion. Pairs are drawn from
+   each task's ``routes.K_NEIGHBOURS`` nearest tasks (granular neighbourhoods). Late in
+   the run every candidate is one local-search move. Charger insertion stays in the
+   decoder (``recharge``), which every candidate goes through.
+5. **Elitist archive.** Unchanged from interpretation 6 (every evaluated schedule offered
+   to a Pareto archive of capacity 100, crowding-truncated); the result is the archive.
+6. **Budget.** M evaluations for the initial population, then one per member and phase,
+   the last iteration cut short to land on the budget exactly (interpretation 9).
+
+Tuned only on instances the benchmark never uses: ``generate_instance(n, r, seed)`` with
+seeds 1000-1019 (``TUNING_SEEDS``) of the benchmark's family sizes; the benchmark uses
+seeds 0-9. The constants below were picked there.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ground.scheduling.archive import FEASIBLE_TOL, ParetoArchive, dominance_matrix, dominates
+from ground.scheduling.decoder import decode_routes
+from ground.scheduling.errors import SchedulingError
+from ground.scheduling.mopfoa import RunResult
+from ground.scheduling.problem import Evaluator
+from ground.scheduling.routes import (
+    MOVES,
+    RouteSpace,
+    Routes,
+    copy_routes,
+    copy_segment,
+    insertion_routes,
+    nearest_neighbour_order,
+)
+
+TUNING_SEEDS = range(1000, 1020)  # instance seeds the constants were tuned on; the benchmark uses 0-9
+SCALARISED = True  # departure 5 (False: the paper's interpretations 3-5, constrained dominance)
+SEED_SHARE = 0.25  # share of the initial population built by cheapest insertion
+MAX_BALANCE = 4.0  # largest balance weight of those constructions
+PERTURB_FRACTION = 0.1  # eq. 7 at r = 1: up to this share of the tasks moved (K0)
+
+
+def initial_routes(space: RouteSpace, X0: np.ndarray, rng: np.random.Generator) -> list[Routes]:
+    """Departure 2: X0's assignments in nearest-neighbour order, the first members by insertion."""
+    M = len(X0)
+    decoded = decode_routes(X0, space.n_robots)
+    population = [[nearest_neighbour_order(space, r, [int(k) for k in row if k >= 0])
+                   for r, row in enumerate(member)] for member in decoded]
+    n_built = min(M, int(round(SEED_SHARE * M)))
+    for j in range(n_built):
+        balance = 0.0 if j == 0 else MAX_BALANCE ** (j / max(n_built - 1, 1)) - 1.0
+        population[j] = insertion_routes(space, balance, rng.permutation(space.n_tasks))
+    return population
+
+
+def member_weights(M: int, n_obj: int, n_built: int, rng: np.random.Generator) -> np.ndarray:
+    """[M, n_obj] each member's weights (departure 5): the pure-path construction gets path
+    alone, the next energy alone, the two most balanced makespan and idle alone; the others
+    a seeded uniform draw on the simplex."""
+    W = rng.dirichlet(np.ones(n_obj), size=M)
+    for j, objective in zip((0, 1, n_built - 1, n_built - 2), (1, 2, 0, 3)):
+        if 0 <= j < M and objective < n_obj:
+            W[j] = np.eye(n_obj)[objective]
+    return W
+
+
+def scalar_better(Fa: np.ndarray, CVa: np.ndarray, Fb: np.ndarray, CVb: np.ndarray, W: np.ndarray,
+                  lo: np.ndarray, span: np.ndarray) -> np.ndarray:
+    """Elementwise: a strictly better than b under the constrained scalarisation with weights W
+    (feasible beats infeasible, less violation beats more, then the weighted Tchebycheff
+    distance to the ideal point ``lo`` on objectives scaled by ``span``)."""
+    fa, fb = CVa <= FEASIBLE_TOL, CVb <= FEASIBLE_TOL
+    Ea = np.max(W * (Fa - lo) / span, axis=-1)
+    Eb = np.max(W * (Fb - lo) / span, axis=-1)
+    return (fa & ~fb) | (~fa & ~fb & (CVa < CVb)) | (fa & fb & (Ea < Eb))
+
+
+def _scale(*Fs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ideal point and range of the objectives seen in ``Fs`` (ranges of 0 taken as 1)."""
+    F = np.vstack(Fs)
+    lo, hi = F.min(axis=0), F.max(axis=0)
+    return lo, np.where(hi > lo, hi - lo, 1.0)
+
+
+def _encode(population: list[Routes], n_tasks: int) -> np.ndarray:
+    """``decoder.encode_routes`` for a whole population, with numpy (the same keys)."""
+    X = np.zeros((len(population), 2 * n_tasks))
+    for j, routes in enumerate(population):
+        R = len(routes)
+        lengths = np.array([len(route) for route in routes])
+        tasks = np.fromiter((k for route in routes for k in route), dtype=int, count=int(lengths.sum()))
+        if len(tasks) != n_tasks or np.bincount(tasks, minlength=n_tasks).max(initial=0) != 1:
+            raise SchedulingError(f"a schedule must hold every task 0..{n_tasks - 1} exactly once")
+        robot = np.repeat(np.arange(R), lengths)
+        pos = np.arange(n_tasks) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+        X[j, tasks] = (robot + 0.5) / R
+        X[j, n_tasks + tasks] = (pos + 0.5) / (lengths[robot] + 1)
+    return X
+
+
+def mopfoa_routes(evaluator: Evaluator, X0: np.ndarray, budget: int, seed: int, archive_capacity: int = 100,
+                  name: str = "mopfoa") -> RunResult:
+    """Route MOPFOA for exactly ``budget`` evaluations (see the module docstring)."""
+    M = len(X0)
+    if budget < M:
+        raise SchedulingError(f"budget {budget} is smaller than the population {M}")
+    start = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    inst = evaluator.instance
+    n, R = inst.n_tasks, inst.n_robots
+    space = RouteSpace(inst)
+    population = initial_routes(space, np.asarray(X0, dtype=float), rng)
+    Y = _encode(population, n)
+    result = evaluator(Y)
+    F, CV = result.F.copy(), result.CV.copy()
+    archive = ParetoArchive(Y.shape[1], F.shape[1], archive_capacity)
+    archive.add(Y, F, CV)
+    n_built = min(M, int(round(SEED_SHARE * M)))
+    W = member_weights(M, F.shape[1], n_built, rng)
+    k0 = max(1, int(round(PERTURB_FRACTION * n)))
+    used, r = M, 0
+    while used < budget:
+        r += 1
+        for phase in ("puma", "pufferfish"):
+            members = np.arange(min(M, budget - used))
+            if len(members) == 0:
+                break
+            candidates: list[Routes] = []
+            if phase == "puma":  # eq. 4-6, departure 3
+                lo, span = _scale(archive.F, F)
+                if SCALARISED:  # [l, j]: l better than j under j's weights
+                    dom = scalar_better(F[:, None, :], CV[:, None], F[None, :, :], CV[None, :], W[None, :, :], lo, span)
+                else:
+                    dom = dominance_matrix(F, CV)
+                archive_routes = decode_routes(archive.X, R)
+                for j in members:
+                    better = np.flatnonzero(dom[:, j])
+                    if len(better):
+                        donor = population[int(rng.choice(better))]
+                    else:
+                        others = np.flatnonzero(np.any(archive.X != Y[j], axis=1))
+                        pool = others if len(others) else np.arange(len(archive))
+                        row = archive_routes[int(rng.choice(pool))]
+                        donor = [[int(k) for k in route if k >= 0] for route in row]
+                    t = rng.random()
+                    new = copy_routes(population[j])
+                    for _ in range(int(rng.integers(1, 3))):
+                        copy_segment(space, new, donor, t, rng)
+                    candidates.append(new)
+            else:  # eq. 7-8, departure 4
+                for j in members:
+                    moves = 1 + int(abs(1.0 - 2.0 * rng.random()) * k0 / r)
+                    new = copy_routes(population[j])
+                    for _ in range(moves):
+                        MOVES[int(rng.integers(len(MOVES)))](space, new, rng)
+                    candidates.append(new)
+            Ynew = _encode(candidates, n)
+            result = evaluator(Ynew)
+            archive.add(Ynew, result.F, result.CV)
+            # greedy acceptance (eq. 6, 8; interpretation 5): unless the old one dominates the new
+            accept = ~dominates(F[members], CV[members], result.F, result.CV)
+            if SCALARISED:
+                lo, span = _scale(archive.F, F)
+                accept &= (dominates(result.F, result.CV, F[members], CV[members])
+                           | ~scalar_better(F[members], CV[members], result.F, result.CV, W[members], lo, span))
+            for i in np.flatnonzero(accept):
+                j = int(members[i])
+                population[j], Y[j], F[j], CV[j] = candidates[i], Ynew[i], result.F[i], result.CV[i]
+            used += len(members)
+    return RunResult(name, archive.X.copy(), archive.F.copy(), archive.CV.copy(), evaluator.n_eval,
+                     time.perf_counter() - start)

@@ -1,0 +1,233 @@
+"""Routes as lists: the distance bookkeeping, constructions and moves the route MOPFOA uses.
+
+A schedule is ``routes``: one list of task indices per robot, in visiting order (what
+``decoder.decode_routes`` yields and ``decoder.encode_routes`` turns back into keys). The
+helpers here only read the instance's distance matrix, as the constructive heuristics in
+``heuristics`` do; none of them evaluates an objective (that is the ``Evaluator``'s job).
+
+- ``RouteSpace``: per instance, the metres from a task's end to another's start
+  (``arc_m``), from each robot's start to each task (``head_m``), inside each job
+  (``job_m``), each job's fixed time, and each task's nearest neighbours (granular
+  neighbourhoods, as in Toth & Vigo 2003 and PyVRP).
+- ``insertion_routes``: cheapest insertion, cost = added metres + ``balance`` x the
+  receiving route's duration afterwards [m at cruise speed]; 0 is a pure path
+  construction, large values spread the work evenly.
+- ``nearest_neighbour_order``: a robot's tasks reordered nearest-first from its start.
+- the moves ``relocate``, ``swap``, ``two_opt`` (a reversal inside a route, or an exchange
+  of tails between two routes: 2-opt*), ``or_opt`` (a chain of 2-3 tasks moved),
+  ``rebalance`` (a task of the longest route to its cheapest place in another) and
+  ``copy_segment`` (a part of another schedule's route, copied with its robot and order).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ground.scheduling.instance import Instance
+
+Routes = list[list[int]]
+K_NEIGHBOURS = 8  # granular neighbourhood: the nearest tasks a move may pair a task with
+
+
+class RouteSpace:
+    """Distances between routes' stops, read once from an instance."""
+
+    def __init__(self, inst: Instance) -> None:
+        S, E = inst.task_start_node, inst.task_end_node
+        D = inst.distance_m
+        self.n_tasks, self.n_robots = inst.n_tasks, inst.n_robots
+        self.arc_m = D[E][:, S]  # [n, n] end of a -> start of b
+        self.head_m = D[inst.robot_node][:, S]  # [R, n] robot start -> start of b
+        self.job_m = D[S, E]  # [n] inside a job (a collect's drive to its drop zone)
+        speed = inst.energy.cruise_speed_mps
+        # a job's fixed time [s] expressed as metres at cruise speed, so durations add to distances
+        self.job_fixed_m = self.job_m + (inst.task_service_s + inst.task_release_s) * speed
+        near = np.minimum(self.arc_m, self.arc_m.T).astype(float)
+        np.fill_diagonal(near, np.inf)
+        k = min(K_NEIGHBOURS, max(self.n_tasks - 1, 0))
+        self.neighbours = np.argsort(near, axis=1, kind="stable")[:, :k]
+
+    def route_m(self, r: int, route: list[int]) -> float:
+        """Metres driven by robot ``r`` on ``route`` (no charging detours)."""
+        if not route:
+            return 0.0
+        a = np.asarray(route)
+        return float(self.head_m[r, a[0]] + self.job_m[a].sum() + self.arc_m[a[:-1], a[1:]].sum())
+
+    def route_duration_m(self, r: int, route: list[int]) -> float:
+        """``route_m`` plus service and release times, in metres at cruise speed."""
+        if not route:
+            return 0.0
+        a = np.asarray(route)
+        return float(self.head_m[r, a[0]] + self.job_fixed_m[a].sum() + self.arc_m[a[:-1], a[1:]].sum())
+
+    def insertion_m(self, r: int, route: list[int], first: int, last: int, inner_m: float = 0.0) -> np.ndarray:
+        """[len(route) + 1] added metres of putting the chain ``first .. last`` (``inner_m``
+        inside it, jobs excluded) before position i of robot ``r``'s ``route``."""
+        if not route:
+            return np.array([self.head_m[r, first] + inner_m])
+        a = np.asarray(route)
+        into = np.concatenate([[self.head_m[r, first]], self.arc_m[a, first]])
+        out = np.concatenate([self.arc_m[last, a], [0.0]])
+        was = np.concatenate([[self.head_m[r, a[0]]], self.arc_m[a[:-1], a[1:]], [0.0]])
+        return into + inner_m + out - was
+
+    def insert_chain(self, routes: Routes, chain: list[int], robots=None) -> None:
+        """Insert ``chain`` (in order) where it adds the fewest metres, over ``robots`` (all by default)."""
+        inner = float(self.arc_m[chain[:-1], chain[1:]].sum()) if len(chain) > 1 else 0.0
+        best = (np.inf, 0, 0)
+        for r in range(self.n_robots) if robots is None else robots:
+            cost = self.insertion_m(r, routes[r], chain[0], chain[-1], inner)
+            i = int(np.argmin(cost))
+            if cost[i] < best[0]:
+                best = (float(cost[i]), r, i)
+        _, r, i = best
+        routes[r][i:i] = chain
+
+
+def copy_routes(routes: Routes) -> Routes:
+    return [list(route) for route in routes]
+
+
+def locate(routes: Routes, n_tasks: int) -> tuple[np.ndarray, np.ndarray]:
+    """(robot, position) of every task."""
+    robot = np.empty(n_tasks, dtype=int)
+    pos = np.empty(n_tasks, dtype=int)
+    for r, route in enumerate(routes):
+        robot[route] = r
+        pos[route] = np.arange(len(route))
+    return robot, pos
+
+
+# --------------------------------------------------------------------------- constructions
+
+
+def insertion_routes(space: RouteSpace, balance: float, order: np.ndarray) -> Routes:
+    """Cheapest insertion of the tasks in ``order``: added metres + ``balance`` x the
+    receiving route's duration afterwards."""
+    routes: Routes = [[] for _ in range(space.n_robots)]
+    duration = np.zeros(space.n_robots)
+    for k in order:
+        k = int(k)
+        best = (np.inf, 0, 0, 0.0)
+        for r in range(space.n_robots):
+            added = space.insertion_m(r, routes[r], k, k)
+            i = int(np.argmin(added))
+            grown = duration[r] + added[i] + space.job_fixed_m[k]
+            cost = added[i] + space.job_m[k] + balance * grown
+            if cost < best[0]:
+                best = (float(cost), r, i, float(grown))
+        _, r, i, grown = best
+        routes[r].insert(i, k)
+        duration[r] = grown
+    return routes
+
+
+def nearest_neighbour_order(space: RouteSpace, r: int, tasks: list[int]) -> list[int]:
+    """Robot ``r``'s ``tasks``, each next one the nearest to where the last one ended."""
+    left = list(tasks)
+    out: list[int] = []
+    while left:
+        d = space.head_m[r, left] if not out else space.arc_m[out[-1], left]
+        out.append(left.pop(int(np.argmin(d))))
+    return out
+
+
+# --------------------------------------------------------------------------- moves
+
+
+def _neighbour(space: RouteSpace, u: int, rng: np.random.Generator) -> int:
+    return int(space.neighbours[u, rng.integers(space.neighbours.shape[1])])
+
+
+def relocate(space: RouteSpace, routes: Routes, rng: np.random.Generator) -> None:
+    """A random task moved next to (after or before) one of its nearest neighbours,
+    in whatever route that neighbour is: within a route, or to another robot."""
+    u = int(rng.integers(space.n_tasks))
+    robot, pos = locate(routes, space.n_tasks)
+    routes[robot[u]].pop(pos[u])
+    if space.neighbours.shape[1] == 0:
+        routes[int(rng.integers(space.n_robots))].append(u)
+        return
+    v = _neighbour(space, u, rng)
+    rv = int(np.flatnonzero([v in route for route in routes])[0])
+    i = routes[rv].index(v)
+    routes[rv].insert(i + 1 if rng.random() < 0.5 else i, u)
+
+
+def swap(space: RouteSpace, routes: Routes, rng: np.random.Generator) -> None:
+    """A random task and one of its nearest neighbours exchange places (and robots)."""
+    if space.neighbours.shape[1] == 0:
+        return
+    u = int(rng.integers(space.n_tasks))
+    v = _neighbour(space, u, rng)
+    robot, pos = locate(routes, space.n_tasks)
+    routes[robot[u]][pos[u]], routes[robot[v]][pos[v]] = v, u
+
+
+def two_opt(space: RouteSpace, routes: Routes, rng: np.random.Generator) -> None:
+    """u and a near v: in one route, reverse the stretch after u up to v (2-opt); in two
+    routes, exchange what follows u with what follows v (2-opt*)."""
+    if space.neighbours.shape[1] == 0:
+        return
+    u = int(rng.integers(space.n_tasks))
+    v = _neighbour(space, u, rng)
+    robot, pos = locate(routes, space.n_tasks)
+    ru, rv, i, j = robot[u], robot[v], pos[u], pos[v]
+    if ru == rv:
+        lo, hi = min(i, j) + 1, max(i, j)
+        routes[ru][lo:hi + 1] = routes[ru][lo:hi + 1][::-1]
+    else:
+        tail_u, tail_v = routes[ru][i + 1:], routes[rv][j + 1:]
+        routes[ru][i + 1:], routes[rv][j + 1:] = tail_v, tail_u
+
+
+def or_opt(space: RouteSpace, routes: Routes, rng: np.random.Generator) -> None:
+    """A chain of 2-3 consecutive tasks moved to its cheapest place in any route."""
+    u = int(rng.integers(space.n_tasks))
+    robot, pos = locate(routes, space.n_tasks)
+    route = routes[robot[u]]
+    length = int(rng.integers(2, 4))
+    chain = route[pos[u]:pos[u] + length]
+    del route[pos[u]:pos[u] + length]
+    space.insert_chain(routes, chain)
+
+
+def rebalance(space: RouteSpace, routes: Routes, rng: np.random.Generator) -> None:
+    """A random task of the longest route (by duration) to its cheapest place in another route."""
+    if space.n_robots < 2:
+        return relocate(space, routes, rng)
+    durations = [space.route_duration_m(r, route) for r, route in enumerate(routes)]
+    longest = int(np.argmax(durations))
+    if not routes[longest]:
+        return None
+    u = routes[longest].pop(int(rng.integers(len(routes[longest]))))
+    space.insert_chain(routes, [u], robots=[r for r in range(space.n_robots) if r != longest])
+    return None
+
+
+def reinsert(space: RouteSpace, routes: Routes, rng: np.random.Generator) -> None:
+    """A random task removed and put back where it adds the fewest metres (any robot)."""
+    u = int(rng.integers(space.n_tasks))
+    robot, pos = locate(routes, space.n_tasks)
+    routes[robot[u]].pop(pos[u])
+    space.insert_chain(routes, [u])
+
+
+MOVES = (relocate, swap, two_opt, or_opt, rebalance, reinsert)
+
+
+def copy_segment(space: RouteSpace, routes: Routes, donor: Routes, fraction: float, rng: np.random.Generator) -> None:
+    """Copy a stretch of ``donor``'s route of a random robot (``fraction`` of that route,
+    at least one task) into ``routes``: its tasks leave where they are and go, in the
+    donor's order, to the same robot, where they add the fewest metres."""
+    robots = [r for r, route in enumerate(donor) if route]
+    r = int(robots[rng.integers(len(robots))])
+    source = donor[r]
+    length = max(1, int(np.ceil(fraction * len(source))))
+    start = int(rng.integers(len(source) - length + 1))
+    chain = source[start:start + length]
+    moving = set(chain)
+    for route in routes:
+        route[:] = [k for k in route if k not in moving]
+    space.insert_chain(routes, chain, robots=[r])
