@@ -59,6 +59,7 @@ ALLOWED: dict[str, dict[str, str]] = {
         "twin": "the table: training envs, benchmarks, calibrate-energy, the vit-dataset command",
         "torch": "the table (trainers, export, federated, benchmark latency)",
         "pymoo": "the table (scheduling baselines and indicators)",
+        "pyvrp": "scheduling/vrp_reference.py's path reference for the schedule bench (dev extra; not in the table)",
         "numpy": "everywhere (not in the table)",
         "gymnasium": "training/dqn.py and training/maddpg.py take any Gymnasium / PettingZoo env (not in the table)",
         "pybullet": "bench/twin.py (bare physics) and bench/coop.py (approach runs) drive it directly (not in the table)",

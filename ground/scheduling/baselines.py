@@ -173,23 +173,23 @@ def nsga2(evaluator: Evaluator, X0: np.ndarray, budget: int, seed: int) -> RunRe
 
 def _pymoo_age():
     """pymoo's ``AGEMOEA`` class, importable without numba: its module asks numba for a
-    ``jit`` decorator and three dtypes only, so a stand-in gives it plain numpy ones."""
+    ``jit`` decorator and three dtypes only, so where numba is not installed a stand-in
+    gives it plain numpy ones (put in ``sys.modules`` for that one import, then removed)."""
     import importlib
+    import importlib.util
     import sys
     import types
 
+    if "pymoo.algorithms.moo.age" in sys.modules or importlib.util.find_spec("numba") is not None:
+        return importlib.import_module("pymoo.algorithms.moo.age").AGEMOEA
+    stub = types.ModuleType("numba")
+    stub.jit = lambda *args, **kwargs: (lambda f: f)
+    stub.intp, stub.boolean, stub.float64 = np.intp, np.bool_, np.float64
+    sys.modules["numba"] = stub
     try:
-        import numba  # noqa: F401
-    except ImportError:
-        stub = types.ModuleType("numba")
-        stub.jit = lambda *args, **kwargs: (lambda f: f)
-        stub.intp, stub.boolean, stub.float64 = np.intp, np.bool_, np.float64
-        sys.modules["numba"] = stub
-        try:
-            return importlib.import_module("pymoo.algorithms.moo.age").AGEMOEA
-        finally:
-            del sys.modules["numba"]
-    return importlib.import_module("pymoo.algorithms.moo.age").AGEMOEA
+        return importlib.import_module("pymoo.algorithms.moo.age").AGEMOEA
+    finally:
+        del sys.modules["numba"]
 
 
 def age_moea(evaluator: Evaluator, X0: np.ndarray, budget: int, seed: int) -> RunResult:
