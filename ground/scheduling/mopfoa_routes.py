@@ -55,6 +55,7 @@ seeds 0-9. The constants below were picked there.
 
 from __future__ import annotations
 
+import itertools
 import time
 
 import numpy as np
@@ -64,42 +65,32 @@ from ground.scheduling.decoder import decode_routes
 from ground.scheduling.errors import SchedulingError
 from ground.scheduling.mopfoa import RunResult
 from ground.scheduling.problem import Evaluator
-from ground.scheduling.routes import (
-    MOVES,
-    RouteSpace,
-    Routes,
-    copy_routes,
-    copy_segment,
-    insertion_routes,
-    nearest_neighbour_order,
-)
+from ground.scheduling.routes import MOVES, RouteSpace, Routes, copy_routes, copy_segment, insertion_routes
 
 TUNING_SEEDS = range(1000, 1020)  # instance seeds the constants were tuned on; the benchmark uses 0-9
 SCALARISED = True  # departure 5 (False: the paper's interpretations 3-5, constrained dominance)
-SEED_SHARE = 0.25  # share of the initial population built by cheapest insertion
 MAX_BALANCE = 4.0  # largest balance weight of those constructions
-PERTURB_FRACTION = 0.1  # eq. 7 at r = 1: up to this share of the tasks moved (K0)
+PERTURB_FRACTION = 0.2  # eq. 7 at r = 1: up to this share of the tasks moved (K0)
 
 
-def initial_routes(space: RouteSpace, X0: np.ndarray, rng: np.random.Generator) -> list[Routes]:
-    """Departure 2: X0's assignments in nearest-neighbour order, the first members by insertion."""
+def initial_routes(space: RouteSpace, X0: np.ndarray) -> list[Routes]:
+    """Departure 2: member j is the cheapest insertion of the tasks in the order of X0[j]'s
+    priority keys, with balance weight ``MAX_BALANCE ** (j / (M - 1)) - 1`` (0 for the first)."""
     M = len(X0)
-    decoded = decode_routes(X0, space.n_robots)
-    population = [[nearest_neighbour_order(space, r, [int(k) for k in row if k >= 0])
-                   for r, row in enumerate(member)] for member in decoded]
-    n_built = min(M, int(round(SEED_SHARE * M)))
-    for j in range(n_built):
-        balance = 0.0 if j == 0 else MAX_BALANCE ** (j / max(n_built - 1, 1)) - 1.0
-        population[j] = insertion_routes(space, balance, rng.permutation(space.n_tasks))
+    n = space.n_tasks
+    population = []
+    for j in range(M):
+        balance = MAX_BALANCE ** (j / max(M - 1, 1)) - 1.0
+        population.append(insertion_routes(space, balance, np.argsort(X0[j, n:], kind="stable")))
     return population
 
 
-def member_weights(M: int, n_obj: int, n_built: int, rng: np.random.Generator) -> np.ndarray:
+def member_weights(M: int, n_obj: int, rng: np.random.Generator) -> np.ndarray:
     """[M, n_obj] each member's weights (departure 5): the pure-path construction gets path
     alone, the next energy alone, the two most balanced makespan and idle alone; the others
     a seeded uniform draw on the simplex."""
     W = rng.dirichlet(np.ones(n_obj), size=M)
-    for j, objective in zip((0, 1, n_built - 1, n_built - 2), (1, 2, 0, 3)):
+    for j, objective in zip((0, 1, M - 1, M - 2), (1, 2, 0, 3)):
         if 0 <= j < M and objective < n_obj:
             W[j] = np.eye(n_obj)[objective]
     return W
@@ -129,7 +120,7 @@ def _encode(population: list[Routes], n_tasks: int) -> np.ndarray:
     for j, routes in enumerate(population):
         R = len(routes)
         lengths = np.array([len(route) for route in routes])
-        tasks = np.fromiter((k for route in routes for k in route), dtype=int, count=int(lengths.sum()))
+        tasks = np.array(list(itertools.chain.from_iterable(routes)), dtype=int)
         if len(tasks) != n_tasks or np.bincount(tasks, minlength=n_tasks).max(initial=0) != 1:
             raise SchedulingError(f"a schedule must hold every task 0..{n_tasks - 1} exactly once")
         robot = np.repeat(np.arange(R), lengths)
@@ -150,14 +141,13 @@ def mopfoa_routes(evaluator: Evaluator, X0: np.ndarray, budget: int, seed: int, 
     inst = evaluator.instance
     n, R = inst.n_tasks, inst.n_robots
     space = RouteSpace(inst)
-    population = initial_routes(space, np.asarray(X0, dtype=float), rng)
+    population = initial_routes(space, np.asarray(X0, dtype=float))
     Y = _encode(population, n)
     result = evaluator(Y)
     F, CV = result.F.copy(), result.CV.copy()
     archive = ParetoArchive(Y.shape[1], F.shape[1], archive_capacity)
     archive.add(Y, F, CV)
-    n_built = min(M, int(round(SEED_SHARE * M)))
-    W = member_weights(M, F.shape[1], n_built, rng)
+    W = member_weights(M, F.shape[1], rng)
     k0 = max(1, int(round(PERTURB_FRACTION * n)))
     used, r = M, 0
     while used < budget:

@@ -12,7 +12,6 @@ helpers here only read the instance's distance matrix, as the constructive heuri
 - ``insertion_routes``: cheapest insertion, cost = added metres + ``balance`` x the
   receiving route's duration afterwards [m at cruise speed]; 0 is a pure path
   construction, large values spread the work evenly.
-- ``nearest_neighbour_order``: a robot's tasks reordered nearest-first from its start.
 - the moves ``relocate``, ``swap``, ``two_opt`` (a reversal inside a route, or an exchange
   of tails between two routes: 2-opt*), ``or_opt`` (a chain of 2-3 tasks moved),
   ``rebalance`` (a task of the longest route to its cheapest place in another) and
@@ -73,15 +72,26 @@ class RouteSpace:
         return into + inner_m + out - was
 
     def insert_chain(self, routes: Routes, chain: list[int], robots=None) -> None:
-        """Insert ``chain`` (in order) where it adds the fewest metres, over ``robots`` (all by default)."""
+        """Insert ``chain`` (in order) where it adds the fewest metres, over ``robots`` (all by
+        default): every slot of every route scored at once (ties: the first robot, then slot)."""
+        first, last = chain[0], chain[-1]
         inner = float(self.arc_m[chain[:-1], chain[1:]].sum()) if len(chain) > 1 else 0.0
-        best = (np.inf, 0, 0)
+        prev: list[int] = []  # the task before each slot, -1 for the robot's start
+        after: list[int] = []  # the task after it, -1 for the route's end
+        slot_robot: list[int] = []
+        slot_pos: list[int] = []
         for r in range(self.n_robots) if robots is None else robots:
-            cost = self.insertion_m(r, routes[r], chain[0], chain[-1], inner)
-            i = int(np.argmin(cost))
-            if cost[i] < best[0]:
-                best = (float(cost[i]), r, i)
-        _, r, i = best
+            route = routes[r]
+            prev += [-1] + route
+            after += route + [-1]
+            slot_robot += [r] * (len(route) + 1)
+            slot_pos += range(len(route) + 1)
+        P, N, SR = np.array(prev), np.array(after), np.array(slot_robot)
+        into = np.where(P < 0, self.head_m[SR, first], self.arc_m[P, first])
+        out = np.where(N < 0, 0.0, self.arc_m[last, N])
+        was = np.where(N < 0, 0.0, np.where(P < 0, self.head_m[SR, N], self.arc_m[P, N]))
+        best = int(np.argmin(into + inner + out - was))
+        r, i = slot_robot[best], slot_pos[best]
         routes[r][i:i] = chain
 
 
@@ -121,16 +131,6 @@ def insertion_routes(space: RouteSpace, balance: float, order: np.ndarray) -> Ro
         routes[r].insert(i, k)
         duration[r] = grown
     return routes
-
-
-def nearest_neighbour_order(space: RouteSpace, r: int, tasks: list[int]) -> list[int]:
-    """Robot ``r``'s ``tasks``, each next one the nearest to where the last one ended."""
-    left = list(tasks)
-    out: list[int] = []
-    while left:
-        d = space.head_m[r, left] if not out else space.arc_m[out[-1], left]
-        out.append(left.pop(int(np.argmin(d))))
-    return out
 
 
 # --------------------------------------------------------------------------- moves
