@@ -11,9 +11,13 @@ Reading order, one idea per module:
   vectorised; ``recharge``: the scalar simulator that inserts charging stops.
 - ``problem``: the budget-enforcing ``Evaluator`` and the pymoo ``SchedulingProblem``.
 - ``archive``: constrained Pareto dominance and the bounded Pareto archive.
-- ``mopfoa``: the algorithm, every interpretation of the paper in its docstring.
-- ``baselines`` (OOA, HBO, random search, NSGA-II, MOEA/D), ``heuristics`` (greedy,
-  sequential auction), ``algorithms`` (all of them by name).
+- ``mopfoa``: the paper's algorithm on random keys (``mopfoa-paper``), every
+  interpretation of the paper in its docstring; ``mopfoa_routes``: the default
+  scheduler (``mopfoa``), the same phases on routes, every departure in its docstring;
+  ``routes``: the route moves and constructions it uses.
+- ``baselines`` (OOA, HBO, random search, NSGA-II, AGE-MOEA, SMS-EMOA, MOEA/D),
+  ``heuristics`` (greedy, sequential auction), ``algorithms`` (all of them by name);
+  ``vrp_reference``: PyVRP's shortest total path, the bench's reference for ``path_m``.
 - ``indicators`` (hypervolume, IGD+), ``selection`` (weights, knee), ``missions``
   (MAVLink mission items), ``plotting`` (front PNG), ``bench`` and ``cli``.
 """

@@ -89,6 +89,17 @@ class Evaluation:
         return np.maximum(self.G, 0.0).sum(axis=1)
 
 
+_BOUND_CACHE: "weakref.WeakKeyDictionary[Instance, np.ndarray]" = weakref.WeakKeyDictionary()
+
+
+def _charger_bound(inst: Instance) -> np.ndarray:
+    """``instance.charger_bound_j``, computed once per instance (a pure function of it)."""
+    found = _BOUND_CACHE.get(inst)
+    if found is None:
+        found = _BOUND_CACHE[inst] = charger_bound_j(inst)
+    return found
+
+
 def _angle_between(a, b):
     """|a - b| wrapped to [0, pi]."""
     return np.abs((a - b + math.pi) % TWO_PI - math.pi)
@@ -99,7 +110,7 @@ def _lanes(inst: Instance, routes: np.ndarray, reserve_j: np.ndarray) -> dict[st
     P, R, L = routes.shape
     e = inst.energy
     D, H = inst.distance_m, inst.heading_rad
-    bound = charger_bound_j(inst)
+    bound = _charger_bound(inst)
     lanes = routes.reshape(P * R, L)
     robot = np.tile(np.arange(R), P)
     node = inst.robot_node[robot].copy()
@@ -210,7 +221,7 @@ def simulate_fleet(inst: Instance, routes: np.ndarray, policy: RechargePolicy,
     """
     selected = [r for r in range(inst.n_robots) if only is None or only[r]]
     jobs = {r: [int(k) for k in routes[r] if k >= 0] for r in selected}
-    bound = charger_bound_j(inst)
+    bound = _charger_bound(inst)
     margin = inst.robot_energy_j - bound[inst.robot_node] - policy.reserve_frac * inst.robot_capacity_j
     order = sorted(selected, key=lambda r: (margin[r], r))
     best: dict[int, RobotPlan] | None = None

@@ -8,31 +8,29 @@ paper's structure, a population of M members, each iteration a Puma exploration 
 (eq. 4-6) and a Pufferfish exploitation phase (eq. 7-8), each with its greedy acceptance,
 2 M evaluations per iteration, and changes what a position is and how it moves.
 
-Departures from the paper (the interpretations 3-9 of ``mopfoa`` still hold where not
-replaced here):
+Departures from the paper (the interpretations 1, 6, 7 and 9 of ``mopfoa`` still hold;
+3-5 are replaced by departure 5):
 
 1. **Representation.** A member is a schedule: one ordered task list per robot
    (``routes``), not a vector of 2n keys. It is evaluated by encoding it to keys
    (``decoder.encode_routes``, exact: the keys decode to the same routes), so the
    ``Evaluator`` counts every evaluation, the decoder inserts the charging stops and the
-   result is a ``RunResult`` like any other's.
-2. **Initial population (eq. 1-2).** Of the shared initial population X0, each member's
-   robot assignment is kept and its visiting order rebuilt nearest-neighbour first from
-   the robot's start (a uniform random order is a random tour, which no budget repairs);
-   the first ``SEED_SHARE`` of the members are replaced by cheapest-insertion
-   constructions (``routes.insertion_routes``) whose balance weight runs geometrically
-   from 0 (pure path) to ``MAX_BALANCE`` (even work), in seeded random task orders, so
-   the population starts spread from the short-path end to the short-makespan end.
-   These constructions read the distance matrix only, as the greedy and auction
-   heuristics do; the M initial members are M evaluations, as in the paper.
+   result is a ``RunResult`` like any other's (its X are keys).
+2. **Initial population (eq. 1-2).** Member j is a cheapest-insertion construction
+   (``routes.insertion_routes``: added metres + a balance weight x the receiving route's
+   duration) of the tasks taken in the order of the shared X0[j]'s priority keys, with a
+   balance weight running geometrically from 0 (pure path, member 0) to
+   ``MAX_BALANCE - 1`` (even work, member M - 1), so the population starts spread from
+   the short-path end to the short-makespan end. A uniform random position is a random
+   tour, which no budget repairs on 60 tasks. The constructions read the distance matrix
+   only, as the greedy and auction heuristics do; the M initial members are M
+   evaluations, as in the paper.
 3. **Puma exploration (eq. 5).** ``y + t (PQ - J y)`` moves y towards the better member PQ
    by a fraction t. On routes: J times (J in {1, 2}, interpretation 1), a stretch of a
    random robot's route in PQ, ``t`` of that route long (t ~ U[0, 1], at least one task),
    is copied into y with its robot and order; its tasks leave their places in y and the
    stretch goes where it adds the fewest metres in that robot's route
-   (``routes.copy_segment``): a crossover-like step towards PQ. PQ is chosen as in eq. 4
-   and interpretations 3-4 (a random member that dominates y, else a random archive
-   member other than y).
+   (``routes.copy_segment``): a crossover-like step towards PQ.
 4. **Pufferfish exploitation (eq. 7).** ``y + (1 - 2t)(ub - lb) / r`` is a perturbation of
    size |1 - 2t| that shrinks with 1/r. On routes: ``1 + floor(|1 - 2t| K0 / r)`` moves,
    K0 = ``PERTURB_FRACTION`` of the tasks (at least 1), each drawn uniformly from the
@@ -43,14 +41,30 @@ replaced here):
    each task's ``routes.K_NEIGHBOURS`` nearest tasks (granular neighbourhoods). Late in
    the run every candidate is one local-search move. Charger insertion stays in the
    decoder (``recharge``), which every candidate goes through.
-5. **Elitist archive.** Unchanged from interpretation 6 (every evaluated schedule offered
-   to a Pareto archive of capacity 100, crowding-truncated); the result is the archive.
-6. **Budget.** M evaluations for the initial population, then one per member and phase,
-   the last iteration cut short to land on the budget exactly (interpretation 9).
+5. **"Better" (eq. 4, 6, 8) is per member.** Eq. 4-8 are written for one scalar E; member j
+   gets its own: a weight vector w_j (``member_weights``: path alone for member 0, energy
+   alone for member 1, makespan and idle alone for the two most balanced, the others a
+   seeded uniform draw on the simplex) and E_j = the weighted Tchebycheff distance of the
+   objectives to the ideal point, both scaled by the range of the archive and the
+   population at that moment, after constraint violation (feasible first, then less
+   violation, as constrained dominance does). ZQ_j (eq. 4) is the members better than
+   y_j under E_j; when it is empty, PQ is a random archive member other than y_j
+   (interpretation 4). Greedy acceptance (eq. 6, 8) keeps the new position when it
+   dominates the old one or is not worse under E_j, and never when the old one dominates
+   it. With constrained dominance alone (interpretations 3 and 5, ``SCALARISED = False``)
+   members drift along the front instead of improving their part of it; on the tuning
+   instances that lost a few hundredths of HV.
+6. **Elitist archive.** Unchanged from interpretation 6 (every evaluated schedule is
+   offered to a Pareto archive of capacity 100, crowding-truncated); the result is the
+   archive.
+7. **Budget.** M evaluations for the initial population, then one per member and phase,
+   the last iteration cut short to land on the budget exactly (interpretation 9); every
+   candidate, local-search moves included, is one evaluation by the ``Evaluator``.
 
 Tuned only on instances the benchmark never uses: ``generate_instance(n, r, seed)`` with
-seeds 1000-1019 (``TUNING_SEEDS``) of the benchmark's family sizes; the benchmark uses
-seeds 0-9. The constants below were picked there.
+seeds 1000-1019 (``TUNING_SEEDS``) of the benchmark's family sizes (10x2, 30x3, 60x5,
+100x8); the benchmark uses seeds 0-9. ``MAX_BALANCE``, ``PERTURB_FRACTION`` and the
+all-constructed initial population were picked there (budgets 840 and 4040).
 """
 
 from __future__ import annotations
@@ -68,7 +82,7 @@ from ground.scheduling.problem import Evaluator
 from ground.scheduling.routes import MOVES, RouteSpace, Routes, copy_routes, copy_segment, insertion_routes
 
 TUNING_SEEDS = range(1000, 1020)  # instance seeds the constants were tuned on; the benchmark uses 0-9
-SCALARISED = True  # departure 5 (False: the paper's interpretations 3-5, constrained dominance)
+SCALARISED = True  # departure 5 (False: interpretations 3-5 of the paper's version, constrained dominance)
 MAX_BALANCE = 4.0  # largest balance weight of those constructions
 PERTURB_FRACTION = 0.2  # eq. 7 at r = 1: up to this share of the tasks moved (K0)
 

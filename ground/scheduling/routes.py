@@ -60,22 +60,9 @@ class RouteSpace:
         a = np.asarray(route)
         return float(self.head_m[r, a[0]] + self.job_fixed_m[a].sum() + self.arc_m[a[:-1], a[1:]].sum())
 
-    def insertion_m(self, r: int, route: list[int], first: int, last: int, inner_m: float = 0.0) -> np.ndarray:
-        """[len(route) + 1] added metres of putting the chain ``first .. last`` (``inner_m``
-        inside it, jobs excluded) before position i of robot ``r``'s ``route``."""
-        if not route:
-            return np.array([self.head_m[r, first] + inner_m])
-        a = np.asarray(route)
-        into = np.concatenate([[self.head_m[r, first]], self.arc_m[a, first]])
-        out = np.concatenate([self.arc_m[last, a], [0.0]])
-        was = np.concatenate([[self.head_m[r, a[0]]], self.arc_m[a[:-1], a[1:]], [0.0]])
-        return into + inner_m + out - was
-
-    def insert_chain(self, routes: Routes, chain: list[int], robots=None) -> None:
-        """Insert ``chain`` (in order) where it adds the fewest metres, over ``robots`` (all by
-        default): every slot of every route scored at once (ties: the first robot, then slot)."""
-        first, last = chain[0], chain[-1]
-        inner = float(self.arc_m[chain[:-1], chain[1:]].sum()) if len(chain) > 1 else 0.0
+    def slots(self, routes: Routes, first: int, last: int, robots=None) -> tuple[np.ndarray, list[int], list[int]]:
+        """Added metres of putting a chain ``first .. last`` (its inside not counted) in every
+        slot of the ``robots``' routes (all by default), and each slot's robot and position."""
         prev: list[int] = []  # the task before each slot, -1 for the robot's start
         after: list[int] = []  # the task after it, -1 for the route's end
         slot_robot: list[int] = []
@@ -90,7 +77,13 @@ class RouteSpace:
         into = np.where(P < 0, self.head_m[SR, first], self.arc_m[P, first])
         out = np.where(N < 0, 0.0, self.arc_m[last, N])
         was = np.where(N < 0, 0.0, np.where(P < 0, self.head_m[SR, N], self.arc_m[P, N]))
-        best = int(np.argmin(into + inner + out - was))
+        return into + out - was, slot_robot, slot_pos
+
+    def insert_chain(self, routes: Routes, chain: list[int], robots=None) -> None:
+        """Insert ``chain`` (in order) where it adds the fewest metres, over ``robots`` (all by
+        default); ties: the first robot, then the first slot."""
+        added, slot_robot, slot_pos = self.slots(routes, chain[0], chain[-1], robots)
+        best = int(np.argmin(added))
         r, i = slot_robot[best], slot_pos[best]
         routes[r][i:i] = chain
 
@@ -114,22 +107,17 @@ def locate(routes: Routes, n_tasks: int) -> tuple[np.ndarray, np.ndarray]:
 
 def insertion_routes(space: RouteSpace, balance: float, order: np.ndarray) -> Routes:
     """Cheapest insertion of the tasks in ``order``: added metres + ``balance`` x the
-    receiving route's duration afterwards."""
+    receiving route's duration afterwards (ties: the first robot, then the first slot)."""
     routes: Routes = [[] for _ in range(space.n_robots)]
     duration = np.zeros(space.n_robots)
     for k in order:
         k = int(k)
-        best = (np.inf, 0, 0, 0.0)
-        for r in range(space.n_robots):
-            added = space.insertion_m(r, routes[r], k, k)
-            i = int(np.argmin(added))
-            grown = duration[r] + added[i] + space.job_fixed_m[k]
-            cost = added[i] + space.job_m[k] + balance * grown
-            if cost < best[0]:
-                best = (float(cost), r, i, float(grown))
-        _, r, i, grown = best
-        routes[r].insert(i, k)
-        duration[r] = grown
+        added, slot_robot, slot_pos = space.slots(routes, k, k)
+        grown = duration[slot_robot] + added + space.job_fixed_m[k]
+        best = int(np.argmin(added + balance * grown))
+        r = slot_robot[best]
+        routes[r].insert(slot_pos[best], k)
+        duration[r] = grown[best]
     return routes
 
 
