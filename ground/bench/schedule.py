@@ -18,8 +18,8 @@ Figures (a flat dict, written as JSON by the CLI): ``hv_median.<family>.<algorit
 every other algorithm in the same run, ``mopfoa-paper`` and its ablations included; goal
 >= 1), ``pyvrp_gap.<family>`` (median over the family's instances of mopfoa's shortest
 feasible ``path_m`` over PyVRP's total distance on the same instance,
-``vrp_reference``; inf where mopfoa has no feasible schedule; goal <= 1.05; left out with
-a printed line when pyvrp is not installed), ``mopfoa_time_s_50x5`` (goal <= 2 s)
+``vrp_reference``, 2000 PyVRP iterations, 500 in ``--quick``; inf where mopfoa has no
+feasible schedule; goal <= 1.05; left out with a printed line when pyvrp is not installed), ``mopfoa_time_s_50x5`` (goal <= 2 s)
 (median over 5 seeded 50-task, 5-robot instances of one MOPFOA run at the default
 budget, building the instance's distance matrix excluded; ``..._max`` the slowest) and
 ``instance_build_s_50x5`` (that matrix). Samples are instances: one per seed per family,
@@ -46,10 +46,16 @@ FULL_SEEDS = 10
 QUICK_SEEDS = 2
 QUICK_FAMILY_SEEDS = {"100x8": 1}  # --quick: fewer seeds for these families, to stay within about a minute
 QUICK_BUDGET = DEFAULT_POPULATION * (1 + 2 * 10)  # 840
+QUICK_PYVRP_ITERATIONS = 500  # --quick; the full run gives PyVRP vrp_reference.DEFAULT_ITERATIONS
 DEFAULT = "mopfoa"
 GOALS = {"mopfoa_over_best_baseline_hv": 1.0, "pyvrp_gap": 1.05, "mopfoa_time_s_50x5": 2.0}
-TUNING_NOTE = (f"mopfoa was tuned only on generated instances with seeds {TUNING_SEEDS.start}-{TUNING_SEEDS.stop - 1}; "
-               "the benchmark's instances use seeds 0-9, none of which it was tuned on")
+def tuning_note(first_seed: int, seeds: int) -> str:
+    used = range(first_seed, first_seed + seeds)
+    overlap = set(used) & set(TUNING_SEEDS)
+    return (f"mopfoa was tuned only on generated instances with seeds {TUNING_SEEDS.start}-{TUNING_SEEDS.stop - 1}; "
+            f"this run's instances use seeds {used.start}-{used.stop - 1}, "
+            + (f"of which {len(overlap)} were tuning seeds: its figures are optimistic" if overlap
+               else "none of which it was tuned on"))
 
 
 def run_instance(n_tasks: int, n_robots: int, seed: int, budget: int, algorithms=None) -> dict[str, dict[str, float]]:
@@ -73,13 +79,13 @@ def run_instance(n_tasks: int, n_robots: int, seed: int, budget: int, algorithms
             for name in fronts}
 
 
-def pyvrp_path_m(n_tasks: int, n_robots: int, seed: int) -> float | None:
+def pyvrp_path_m(n_tasks: int, n_robots: int, seed: int, iterations: int) -> float | None:
     """PyVRP's total distance on the benchmark instance, or None when pyvrp is not installed."""
     from ground.scheduling.errors import SchedulingError
     from ground.scheduling.vrp_reference import solve_path
 
     try:
-        return solve_path(generate_instance(n_tasks, n_robots, seed), seed=seed).path_m
+        return solve_path(generate_instance(n_tasks, n_robots, seed), seed=seed, iterations=iterations).path_m
     except SchedulingError as error:
         if "needs pyvrp" in str(error):
             return None
@@ -108,18 +114,26 @@ def time_mopfoa_50x5(budget: int, instances: int = TIMING_INSTANCES) -> tuple[fl
     return float(np.median(times)), float(np.max(times)), float(np.median(builds))
 
 
-def run(quick: bool) -> BenchResult:
+def run(quick: bool, first_seed: int = 0) -> BenchResult:
+    """The suite; ``first_seed`` moves every family's instance seeds (and the initial
+    populations' and algorithms' seeds) to ``first_seed ..``, for a run on held-out instances
+    (the CLI always runs 0..)."""
     from ground.scheduling.baselines import reference_directions
 
     reference_directions(4, DEFAULT_POPULATION)  # MOEA/D's directions, computed once, outside the timings
     seeds = QUICK_SEEDS if quick else FULL_SEEDS
     budget = QUICK_BUDGET if quick else DEFAULT_BUDGET
-    figures: dict[str, float] = {"budget": float(budget), "seeds": float(seeds), "population": float(DEFAULT_POPULATION)}
+    figures: dict[str, float] = {"budget": float(budget), "seeds": float(seeds), "population": float(DEFAULT_POPULATION),
+                                 "first_seed": float(first_seed)}
     samples: dict[str, int] = {}
-    notes: dict[str, str] = {"mopfoa_tuning": TUNING_NOTE}
+    tuning = tuning_note(first_seed, seeds)
+    notes: dict[str, str] = {"mopfoa_tuning": tuning}
     print(f"schedule benchmark: {len(FAMILIES)} families x {seeds} seeds, budget {budget} evaluations, "
           f"population {DEFAULT_POPULATION}")
-    print(TUNING_NOTE)
+    print(tuning)
+    from ground.scheduling.vrp_reference import DEFAULT_ITERATIONS
+
+    pyvrp_iterations = QUICK_PYVRP_ITERATIONS if quick else DEFAULT_ITERATIONS
     fewer = {f: n for f, n in QUICK_FAMILY_SEEDS.items() if quick and n < seeds}
     if fewer:
         print("--quick: fewer seeds for " + ", ".join(f"{f} ({n})" for f, n in fewer.items()))
@@ -127,7 +141,8 @@ def run(quick: bool) -> BenchResult:
         family = f"{n_tasks}x{n_robots}"
         family_seeds = fewer.get(family, seeds)
         t0 = time.perf_counter()
-        per_seed = [run_instance(n_tasks, n_robots, seed, budget) for seed in range(family_seeds)]
+        instance_seeds = range(first_seed, first_seed + family_seeds)
+        per_seed = [run_instance(n_tasks, n_robots, seed, budget) for seed in instance_seeds]
         print(f"\n{family} ({n_tasks} tasks, {n_robots} robots), {time.perf_counter() - t0:.0f} s")
         print(f"  {'algorithm':<16} {'HV median':>9} {'IQR':>6}  {'IGD+ median':>11} {'IQR':>6}  "
               f"{'time s':>7} {'evals':>6} {'front':>5}")
@@ -152,11 +167,12 @@ def run(quick: bool) -> BenchResult:
         best_hv = figures[f"hv_median.{family}.{best_other}"]
         ratio = figures[f"hv_median.{family}.{DEFAULT}"] / best_hv if best_hv > 0 else float("inf")
         figures[f"mopfoa_over_best_baseline_hv.{family}"] = ratio
-        notes[f"mopfoa_over_best_baseline_hv.{family}"] = f"best other: {best_other}; {TUNING_NOTE}"
-        print(f"  mopfoa / best other ({best_other}) median HV: {ratio:.3f} (goal >= 1): "
+        notes[f"mopfoa_over_best_baseline_hv.{family}"] = f"best other: {best_other}; {tuning}"
+        print(f"  mopfoa / best other ({best_other if best_hv > 0 else 'none: every other has HV 0'}) median HV: "
+              f"{ratio:.3f} (goal >= 1): "
               f"{'met' if ratio >= GOALS['mopfoa_over_best_baseline_hv'] else 'MISSED'}")
         t1 = time.perf_counter()
-        vrp = [pyvrp_path_m(n_tasks, n_robots, seed) for seed in range(family_seeds)]
+        vrp = [pyvrp_path_m(n_tasks, n_robots, seed, pyvrp_iterations) for seed in instance_seeds]
         if any(v is None for v in vrp):
             print("  pyvrp is not installed (pip install pyvrp==0.14.1): no pyvrp_gap")
         else:
@@ -165,8 +181,10 @@ def run(quick: bool) -> BenchResult:
             figures[f"pyvrp_gap.{family}"] = gap
             figures[f"pyvrp_path_m_median.{family}"] = float(np.median(vrp))
             notes[f"pyvrp_gap.{family}"] = ("median over instances of mopfoa's shortest feasible path_m / PyVRP's total "
-                                            "distance (PyVRP: no batteries, turns, earliest starts or deadlines)")
-            print(f"  mopfoa's shortest feasible path / PyVRP's ({time.perf_counter() - t1:.0f} s): median {gap:.3f} "
+                                            f"distance after {pyvrp_iterations} iterations (PyVRP: no batteries, turns, "
+                                            "earliest starts or deadlines)")
+            print(f"  mopfoa's shortest feasible path / PyVRP's ({pyvrp_iterations} iterations, "
+                  f"{time.perf_counter() - t1:.0f} s): median {gap:.3f} "
                   f"(per seed {', '.join(f'{g:.3f}' for g in gaps)}; goal <= {GOALS['pyvrp_gap']}): "
                   f"{'met' if gap <= GOALS['pyvrp_gap'] else 'MISSED'}")
         samples.update({name: family_seeds for name in figures if name.endswith(f".{family}")
