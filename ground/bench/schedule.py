@@ -19,7 +19,9 @@ every other algorithm in the same run, ``mopfoa-paper`` and its ablations includ
 >= 1), ``pyvrp_gap.<family>`` (median over the family's instances of mopfoa's shortest
 feasible ``path_m`` over PyVRP's total distance on the same instance,
 ``vrp_reference``, 2000 PyVRP iterations, 500 in ``--quick``; inf where mopfoa has no
-feasible schedule; goal <= 1.05; left out with a printed line when pyvrp is not installed), ``mopfoa_time_s_50x5`` (goal <= 2 s)
+feasible schedule; goal <= 1.05; left out with a printed line when pyvrp is not installed;
+beside it ``pyvrp_planned_over_distance`` and ``pyvrp_planned_feasible``: PyVRP's own routes
+through the decoder, i.e. what the relaxation leaves out costs), ``mopfoa_time_s_50x5`` (goal <= 2 s)
 (median over 5 seeded 50-task, 5-robot instances of one MOPFOA run at the default
 budget, building the instance's distance matrix excluded; ``..._max`` the slowest) and
 ``instance_build_s_50x5`` (that matrix). Samples are instances: one per seed per family,
@@ -79,13 +81,19 @@ def run_instance(n_tasks: int, n_robots: int, seed: int, budget: int, algorithms
             for name in fronts}
 
 
-def pyvrp_path_m(n_tasks: int, n_robots: int, seed: int, iterations: int) -> float | None:
-    """PyVRP's total distance on the benchmark instance, or None when pyvrp is not installed."""
+def pyvrp_path_m(n_tasks: int, n_robots: int, seed: int, iterations: int) -> tuple[float, float, bool] | None:
+    """PyVRP's total distance on the benchmark instance, the ``path_m`` of its routes as the
+    decoder plans them (charging detours added) and whether that plan is feasible; None when
+    pyvrp is not installed."""
+    from ground.scheduling.decoder import encode_routes, evaluate
     from ground.scheduling.errors import SchedulingError
     from ground.scheduling.vrp_reference import solve_path
 
+    inst = generate_instance(n_tasks, n_robots, seed)
     try:
-        return solve_path(generate_instance(n_tasks, n_robots, seed), seed=seed, iterations=iterations).path_m
+        ref = solve_path(inst, seed=seed, iterations=iterations)
+        planned = evaluate(inst, encode_routes(ref.routes, n_tasks)[None])
+        return ref.path_m, float(planned.F[0, 1]), bool(planned.CV[0] <= 1e-9)
     except SchedulingError as error:
         if "needs pyvrp" in str(error):
             return None
@@ -176,17 +184,21 @@ def run(quick: bool, first_seed: int = 0) -> BenchResult:
         if any(v is None for v in vrp):
             print("  pyvrp is not installed (pip install pyvrp==0.14.1): no pyvrp_gap")
         else:
-            gaps = [s[DEFAULT]["min_path_m"] / v for s, v in zip(per_seed, vrp)]
+            gaps = [s[DEFAULT]["min_path_m"] / v[0] for s, v in zip(per_seed, vrp)]
             gap = float(np.median(gaps))
             figures[f"pyvrp_gap.{family}"] = gap
-            figures[f"pyvrp_path_m_median.{family}"] = float(np.median(vrp))
+            figures[f"pyvrp_path_m_median.{family}"] = float(np.median([v[0] for v in vrp]))
+            planned = float(np.median([v[1] / v[0] for v in vrp]))
+            figures[f"pyvrp_planned_over_distance.{family}"] = planned
+            figures[f"pyvrp_planned_feasible.{family}"] = float(np.mean([v[2] for v in vrp]))
             notes[f"pyvrp_gap.{family}"] = ("median over instances of mopfoa's shortest feasible path_m / PyVRP's total "
                                             f"distance after {pyvrp_iterations} iterations (PyVRP: no batteries, turns, "
                                             "earliest starts or deadlines)")
             print(f"  mopfoa's shortest feasible path / PyVRP's ({pyvrp_iterations} iterations, "
                   f"{time.perf_counter() - t1:.0f} s): median {gap:.3f} "
                   f"(per seed {', '.join(f'{g:.3f}' for g in gaps)}; goal <= {GOALS['pyvrp_gap']}): "
-                  f"{'met' if gap <= GOALS['pyvrp_gap'] else 'MISSED'}")
+                  f"{'met' if gap <= GOALS['pyvrp_gap'] else 'MISSED'}; PyVRP's own routes, planned with charging: "
+                  f"{planned:.3f} x its distance, feasible on {sum(v[2] for v in vrp)} of {len(vrp)}")
         samples.update({name: family_seeds for name in figures if name.endswith(f".{family}")
                         or f".{family}." in name})  # one instance per seed
     mopfoa_s, slowest_s, build_s = time_mopfoa_50x5(DEFAULT_BUDGET)
