@@ -61,6 +61,12 @@ Departures from the paper (the interpretations 1, 6, 7 and 9 of ``mopfoa`` still
    the last iteration cut short to land on the budget exactly (interpretation 9); every
    candidate, local-search moves included, is one evaluation by the ``Evaluator``.
 
+8. **No evaluation spent twice on one schedule.** A candidate whose routes were already
+   evaluated in the run (its parent unchanged, say: a swap of two tasks and back, or a
+   copied stretch that y already holds) is drawn again, up to ``RETRIES`` times, before it
+   is evaluated anyway; on 10 tasks about half the candidates repeated one otherwise.
+   The draws use no evaluation, so the budget is unchanged.
+
 Tuned only on instances the benchmark never uses: ``generate_instance(n, r, seed)`` with
 seeds 1000-1019 (``TUNING_SEEDS``) of the benchmark's family sizes (10x2, 30x3, 60x5,
 100x8); the benchmark uses seeds 0-9. ``MAX_BALANCE``, ``PERTURB_FRACTION`` and the
@@ -84,6 +90,7 @@ from ground.scheduling.routes import MOVES, RouteSpace, Routes, copy_routes, cop
 TUNING_SEEDS = range(1000, 1020)  # instance seeds the constants were tuned on; the benchmark uses 0-9
 SCALARISED = True  # departure 5 (False: interpretations 3-5 of the paper's version, constrained dominance)
 MAX_BALANCE = 4.0  # largest balance weight of those constructions
+RETRIES = 5  # departure 8: draws of a candidate that repeats an evaluated schedule
 PERTURB_FRACTION = 0.2  # eq. 7 at r = 1: up to this share of the tasks moved (K0)
 
 
@@ -163,6 +170,7 @@ def mopfoa_routes(evaluator: Evaluator, X0: np.ndarray, budget: int, seed: int, 
     archive.add(Y, F, CV)
     W = member_weights(M, F.shape[1], rng)
     k0 = max(1, int(round(PERTURB_FRACTION * n)))
+    seen = {tuple(map(tuple, routes)) for routes in population}
     used, r = M, 0
     while used < budget:
         r += 1
@@ -178,27 +186,30 @@ def mopfoa_routes(evaluator: Evaluator, X0: np.ndarray, budget: int, seed: int, 
                 else:
                     dom = dominance_matrix(F, CV)
                 archive_routes = decode_routes(archive.X, R)
-                for j in members:
-                    better = np.flatnonzero(dom[:, j])
-                    if len(better):
-                        donor = population[int(rng.choice(better))]
-                    else:
-                        others = np.flatnonzero(np.any(archive.X != Y[j], axis=1))
-                        pool = others if len(others) else np.arange(len(archive))
-                        row = archive_routes[int(rng.choice(pool))]
-                        donor = [[int(k) for k in route if k >= 0] for route in row]
-                    t = rng.random()
+            for j in members:
+                for _ in range(1 + RETRIES):  # departure 8: a schedule already evaluated is drawn again
                     new = copy_routes(population[j])
-                    for _ in range(int(rng.integers(1, 3))):
-                        copy_segment(space, new, donor, t, rng)
-                    candidates.append(new)
-            else:  # eq. 7-8, departure 4
-                for j in members:
-                    moves = 1 + int(abs(1.0 - 2.0 * rng.random()) * k0 / r)
-                    new = copy_routes(population[j])
-                    for _ in range(moves):
-                        MOVES[int(rng.integers(len(MOVES)))](space, new, rng)
-                    candidates.append(new)
+                    if phase == "puma":
+                        better = np.flatnonzero(dom[:, j])
+                        if len(better):
+                            donor = population[int(rng.choice(better))]
+                        else:
+                            others = np.flatnonzero(np.any(archive.X != Y[j], axis=1))
+                            pool = others if len(others) else np.arange(len(archive))
+                            row = archive_routes[int(rng.choice(pool))]
+                            donor = [[int(k) for k in route if k >= 0] for route in row]
+                        t = rng.random()
+                        for _ in range(int(rng.integers(1, 3))):
+                            copy_segment(space, new, donor, t, rng)
+                    else:  # eq. 7-8, departure 4
+                        moves = 1 + int(abs(1.0 - 2.0 * rng.random()) * k0 / r)
+                        for _ in range(moves):
+                            MOVES[int(rng.integers(len(MOVES)))](space, new, rng)
+                    key = tuple(map(tuple, new))
+                    if key not in seen:
+                        break
+                seen.add(key)
+                candidates.append(new)
             Ynew = _encode(candidates, n)
             result = evaluator(Ynew)
             archive.add(Ynew, result.F, result.CV)
