@@ -227,7 +227,7 @@ def run_demo(config: DemoConfig) -> DemoResult:
     exit_code = 0
     error = ""
     plan_file = new_plan_file(out / "plan.json", scenario.name, plan, robot_ids,
-                              {"algorithm": plan.algorithm, "seed": config.seed})
+                              {"algorithm": plan.algorithm, "seed": config.seed, "hv": plan.hv, "paper_hv": plan.paper_hv})
     proxy = None
     with FleetLink(key, host="127.0.0.1", port=0, origin=scenario.origin) as link:
         gcs_port = link.port
@@ -268,6 +268,7 @@ def run_demo(config: DemoConfig) -> DemoResult:
     truth = out / "twin" / "truth.mcap"
     summary = build_summary(report, truth, wall_time_s=wall,
                             reported={"missions_finished": ok, "scheduler": plan.algorithm,
+                                      "scheduler_hv": plan.hv, "paper_mopfoa_hv": plan.paper_hv,
                                       "chosen_objectives": plan.front[plan.chosen].tolist()})
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if config.plots:
@@ -432,7 +433,8 @@ def run(argv: list[str]) -> int:
         plan = plan_fleet(scheduled, args.algorithm, args.budget, args.seed)
         for line in plan.describe(scheduled):
             log.info("%s", line)
-        plan_file = new_plan_file(plan_path, scenario.name, plan, robot_ids, {"algorithm": plan.algorithm, "seed": args.seed})
+        plan_file = new_plan_file(plan_path, scenario.name, plan, robot_ids, {"algorithm": plan.algorithm, "seed": args.seed,
+                                                                             "hv": plan.hv, "paper_hv": plan.paper_hv})
         print(f"ground: plan written to {plan_path}", flush=True)
     proxy = None
     host, port = args.host, args.port
