@@ -5,8 +5,9 @@ station, and is a MAVLink vehicle on the fleet link: heartbeat, telemetry, missi
 command services, signing, link-loss failsafe (``agent.vehicle``). Pose and battery come
 from the bridge every tick and go out as telemetry.
 
-With a bridge it executes missions (``agent.core``: the state machine, PDQN planning with
-an A* fallback, IR avoidance, the battery manager) and logs everything to MCAP
+With a bridge it executes missions (``agent.core``: the tick pipeline, dispatching to the
+mode handlers of ``agent.modes``; PDQN planning with an A* fallback, IR avoidance, the
+charger queue, traffic and the battery policy in their own modules) and logs everything to MCAP
 (``agent.telemetry_log``). With ``--bridge none`` it is the fleet-link endpoint alone,
 holding its start pose (useful to try a GCS against it).
 """
