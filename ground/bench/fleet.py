@@ -13,7 +13,10 @@ Figures (stable names): ``fleet_success_N`` (mean task success rate at size N),
 ``fleet_all_done_N`` (share of runs with every task done and nobody flat),
 ``fleet_depletions_total``, ``fleet_collisions_static_total``,
 ``fleet_collisions_robot_total``, ``fleet_collisions_person_total``, ``fleet_energy_j_N``
-(mean), ``fleet_rtf_N`` (mean), ``fleet_wall_s_N`` (mean) and ``runs`` (one row per run).
+(mean), ``fleet_rtf_N`` (mean), ``fleet_wall_s_N`` (mean), ``plan_makespan_error``,
+``plan_energy_error`` and ``plan_charge_time_error`` (median over the runs where every robot
+finished of |plan - twin| / twin, ``ground.station.summary.plan_against_twin``) and ``runs``
+(one row per run).
 Samples are runs: those at size N for the ``_N`` figures, all of them for the totals.
 """
 
@@ -46,7 +49,9 @@ def run(quick: bool = False) -> BenchResult:
                                                 "collisions_static", "collisions_robot", "collisions_person", "energy_j",
                                                 "sim_time_s", "wall_time_s", "rtf", "twin_wall_time_s",
                                                 "charge_time_s")},
-                       "robots_that_charged": len(s.get("robots_that_charged", []))}
+                       "robots_that_charged": len(s.get("robots_that_charged", [])),
+                       **{f"plan_{key}_error": (s.get("plan_vs_twin") or {}).get(key, {}).get("error")
+                          for key in ("makespan_s", "energy_j", "charge_time_s")}}
                 row["twin_rtf"] = (round(row["sim_time_s"] / row["twin_wall_time_s"], 3)
                                    if row["sim_time_s"] and row["twin_wall_time_s"] else None)
                 if result.exit_code != 0:  # keep what went wrong for a look (replay info/plot/video)
@@ -74,6 +79,13 @@ def run(quick: bool = False) -> BenchResult:
         figures[f"fleet_wall_s_{size}"] = round(statistics.fmean(r["wall_time_s"] or 0.0 for r in mine), 1)
         samples.update(dict.fromkeys((f"fleet_{name}_{size}" for name in ("success", "all_done", "energy_j", "rtf", "wall_s")),
                                      len(mine)))
+    for name, key in (("plan_makespan_error", "plan_makespan_s_error"), ("plan_energy_error", "plan_energy_j_error"),
+                      ("plan_charge_time_error", "plan_charge_time_s_error")):
+        errors = [r[key] for r in rows if r[key] is not None]  # runs where every robot finished
+        figures[name] = round(statistics.median(errors), 4) if errors else None
+        samples[name] = len(errors)
+    print(f"plan against twin (median |plan - twin| / twin): makespan {figures['plan_makespan_error']}, "
+          f"energy {figures['plan_energy_error']}, charging time {figures['plan_charge_time_error']}")
     figures["fleet_depletions_total"] = total("battery_depletions")
     figures["fleet_collisions_static_total"] = total("collisions_static")
     figures["fleet_collisions_robot_total"] = total("collisions_robot")
@@ -87,5 +99,5 @@ def run(quick: bool = False) -> BenchResult:
     print(f"depletions {figures['fleet_depletions_total']}, collisions static {figures['fleet_collisions_static_total']} "
           f"robot {figures['fleet_collisions_robot_total']} person {figures['fleet_collisions_person_total']}")
     figures["goals"] = {"fleet_success_N": 1.0, "fleet_depletions_total": 0, "fleet_collisions_static_total": 0,
-                        "fleet_rtf_5": ">= 5"}
+                        "fleet_rtf_5": ">= 5", "plan_makespan_error": "<= 0.15", "plan_energy_error": "<= 0.15"}
     return BenchResult(figures, samples)

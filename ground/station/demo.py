@@ -204,7 +204,8 @@ class DemoResult:
 def run_demo(config: DemoConfig) -> DemoResult:
     """Start the fleet, schedule, dispatch, watch, shut down, summarise from the twin's truth."""
     from ground.station.dispatch import plan_fleet
-    from ground.station.summary import build_summary, plot_paths, plot_soc, read_truth
+    from ground.station.summary import (build_summary, describe_plan_against_twin, plan_against_twin, plot_paths,
+                                        plot_soc, read_truth)
 
     started = time.monotonic()
     impairment = parse_netem(config.netem) if config.netem else None  # bad input: an error before anything is written
@@ -270,6 +271,8 @@ def run_demo(config: DemoConfig) -> DemoResult:
                             reported={"missions_finished": ok, "scheduler": plan.algorithm,
                                       "scheduler_hv": plan.hv, "paper_mopfoa_hv": plan.paper_hv,
                                       "chosen_objectives": plan.front[plan.chosen].tolist()})
+    # the ground's own plan against the twin's ground truth (the plan is not what an agent says)
+    summary["plan_vs_twin"] = plan_against_twin(plan.schedule, scenario, report, truth)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if config.plots:
         poses, battery = read_truth(truth)
@@ -285,6 +288,7 @@ def run_demo(config: DemoConfig) -> DemoResult:
           f"{summary['collisions_robot']} person {summary['collisions_person']}, depletions {summary['battery_depletions']}, "
           f"sim {summary['sim_time_s']:.0f} s in {wall:.0f} s wall (rtf {summary['rtf']}; the twin's own "
           f"{summary['twin_wall_time_s']:.0f} s, rtf {report['rtf']})")
+    print("\n".join(describe_plan_against_twin(summary["plan_vs_twin"])))
     if config.plots:
         print(f"summary {out / 'summary.json'}; plots {out / 'paths.png'}, {out / 'soc.png'}, {out / 'front.png'}")
     if not exit_code and summary["battery_depletions"]:

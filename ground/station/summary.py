@@ -8,7 +8,8 @@ Times: ``sim_time_s`` is the twin's clock, ``wall_time_s`` the wall-clock length
 whole run as the caller measured it, ``rtf`` their ratio; ``twin_wall_time_s`` is the twin
 process's own wall time (its report's ``rtf`` is ``sim_time_s / twin_wall_time_s``). What
 the ground or the agents *say* (missions finished, the schedule they chose) goes under
-``reported``, apart from the truth.
+``reported``, apart from the truth. ``plan_vs_twin`` (``plan_against_twin``) puts the
+ground's own plan (finish times, energy, charging per robot) beside what the twin measured.
 """
 
 from __future__ import annotations
@@ -74,6 +75,92 @@ def build_summary(report: dict, truth_path: Path, *, wall_time_s: float, reporte
                    robots_that_charged=sorted(r for r, v in report["robots"].items() if v["charge_time_s"] > 0))
     summary["reported"] = dict(reported or {})
     return summary
+
+
+def read_energy_used(truth_path: Path) -> dict[int, list[tuple[float, float, bool]]]:
+    """robot id -> [(t s, energy drawn so far [J], charging)] from a truth.mcap's battery topic."""
+    series: dict[int, list] = defaultdict(list)
+    with open(truth_path, "rb") as stream:
+        for _, channel, message in make_reader(stream).iter_messages(topics=None):
+            if channel.topic.startswith("/truth/battery/"):
+                data = json.loads(message.data)
+                series[int(channel.topic.rsplit("/", 1)[1])].append(
+                    (message.log_time / 1e9, data["energy_used_j"], data["charging"]))
+    return dict(series)
+
+
+def _relative_error(plan: float, twin: float) -> float | None:
+    return round(abs(plan - twin) / twin, 4) if twin > 0 else None
+
+
+def plan_against_twin(schedule, scenario: Scenario, report: dict, truth_path: Path) -> dict:
+    """What the scheduler planned against what the twin measured, per robot and for the fleet.
+
+    Both sides count the same thing: a robot's *finish* is when its last task was done (the
+    twin's ``tasks_done`` times, from the clock's start: the demo holds it at zero until every
+    robot is armed); its *energy* is what it drew up to its finish (the twin's battery topic;
+    the plan counts a robot without tasks as asleep, so does this); its *charging time* is the
+    time on a pad up to its finish. ``makespan_s`` is the last finish. ``error`` is
+    |plan - twin| / twin (None where the twin's figure is 0). Robots whose tasks the twin never
+    saw done have no twin finish, and the fleet figures then say ``complete: false``.
+    """
+    energy = read_energy_used(truth_path)
+    done_at: dict[int, float] = {}
+    for entry in report.get("tasks_done", {}).values():
+        rid = int(entry["robot_id"])
+        done_at[rid] = max(done_at.get(rid, 0.0), float(entry["time_s"]))
+    robots: dict[str, dict] = {}
+    complete = True
+    sums = {"plan_energy_j": 0.0, "twin_energy_j": 0.0, "plan_charge_s": 0.0, "twin_charge_s": 0.0}
+    plan_makespan = twin_makespan = 0.0
+    for plan in schedule.plans:
+        rid = scenario.robots[plan.robot].id
+        planned_charge = sum(stop.end_s - stop.start_s for stop in plan.charge_stops)
+        row = {"tasks": len(plan.jobs), "plan_finish_s": round(plan.finish_s, 2), "plan_energy_j": round(plan.used_j, 1),
+               "plan_charge_s": round(planned_charge, 1), "plan_charging_stops": len(plan.charge_stops)}
+        if plan.jobs:
+            finish = done_at.get(rid)
+            if finish is None:
+                complete = False
+            else:
+                track = [sample for sample in energy.get(rid, []) if sample[0] <= finish]
+                used = track[-1][1] if track else 0.0
+                charged_s = sum(t1 - t0 for (t0, _, c0), (t1, _, _) in zip(track, track[1:]) if c0)
+                row.update(twin_finish_s=round(finish, 2), twin_energy_j=round(used, 1), twin_charge_s=round(charged_s, 1))
+                sums["twin_energy_j"] += used
+                sums["twin_charge_s"] += charged_s
+                twin_makespan = max(twin_makespan, finish)
+            plan_makespan = max(plan_makespan, plan.finish_s)
+            sums["plan_energy_j"] += plan.used_j
+            sums["plan_charge_s"] += planned_charge
+        robots[str(rid)] = row
+    fleet = {"complete": complete,
+             "makespan_s": {"plan": round(plan_makespan, 2), "twin": round(twin_makespan, 2),
+                            "error": _relative_error(plan_makespan, twin_makespan) if complete else None},
+             "energy_j": {"plan": round(sums["plan_energy_j"], 1), "twin": round(sums["twin_energy_j"], 1),
+                          "error": _relative_error(sums["plan_energy_j"], sums["twin_energy_j"]) if complete else None},
+             "charge_time_s": {"plan": round(sums["plan_charge_s"], 1), "twin": round(sums["twin_charge_s"], 1),
+                               "error": _relative_error(sums["plan_charge_s"], sums["twin_charge_s"]) if complete else None}}
+    return {**fleet, "robots": robots}
+
+
+def describe_plan_against_twin(comparison: dict) -> list[str]:
+    """Lines for a log: the fleet figures, then one line per robot."""
+    lines = []
+    for key, unit in (("makespan_s", "s"), ("energy_j", "J"), ("charge_time_s", "s")):
+        entry = comparison[key]
+        error = "n/a" if entry["error"] is None else f"{entry['error']:.0%}"
+        lines.append(f"plan vs twin {key}: planned {entry['plan']:.1f} {unit}, measured {entry['twin']:.1f} {unit} "
+                     f"(error {error})")
+    for rid, row in comparison["robots"].items():
+        if row["tasks"]:
+            lines.append(f"  robot {rid}: finish {row['plan_finish_s']:.1f} s planned, "
+                         f"{row.get('twin_finish_s', float('nan')):.1f} s measured; charging "
+                         f"{row['plan_charge_s']:.0f} s planned ({row['plan_charging_stops']} stops), "
+                         f"{row.get('twin_charge_s', float('nan')):.0f} s measured")
+    if not comparison["complete"]:
+        lines.append("  (not every robot finished its tasks in the twin: no fleet error figures)")
+    return lines
 
 
 def plot_paths(scenario: Scenario, poses, path: Path, title: str = "") -> Path:

@@ -78,6 +78,19 @@ def test_a_short_demo_completes_every_task_and_its_summary_agrees_with_the_twin(
         with (out / f"agent-{rid}.mcap").open("rb") as f:
             assert make_reader(f).get_summary() is not None
     assert "tasks 3/3" in stdout
+    # the plan beside the twin: the twin's side comes from its own task times and battery topic
+    against = summary["plan_vs_twin"]
+    assert against["complete"] is True
+    report = json.loads((out / "twin" / "report.json").read_text())
+    last_done = max(entry["time_s"] for entry in report["tasks_done"].values())
+    assert against["makespan_s"]["twin"] == round(last_done, 2) and against["makespan_s"]["plan"] > 0
+    assert math.isclose(against["makespan_s"]["error"], abs(against["makespan_s"]["plan"] - last_done) / last_done,
+                        abs_tol=1e-3)
+    busy = {rid: row for rid, row in against["robots"].items() if row["tasks"]}
+    assert busy and all(0 < row["twin_energy_j"] <= report["robots"][rid]["energy_used_j"] + 1e-6
+                        for rid, row in busy.items())
+    assert sum(row["tasks"] for row in against["robots"].values()) == 3
+    assert "plan vs twin makespan_s: planned" in stdout
 
 
 def test_killing_an_agent_mid_demo_makes_the_demo_exit_non_zero_naming_it(tmp_path):
