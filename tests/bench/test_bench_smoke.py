@@ -19,7 +19,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 ENV = dict(os.environ, PYTHONPATH=str(ROOT))
-FAMILIES = ("10x2", "30x3", "60x5")  # ground/bench/schedule.py: tasks x robots
+FAMILIES = ("10x2", "30x3", "60x5", "100x8")  # ground/bench/schedule.py: tasks x robots
 
 PROMISED: dict[str, tuple[str, ...]] = {
     "twin": tuple(f"rtf_{kind}_{n}" for kind in ("bare", "inproc", "lockstep_procs") for n in (1, 4, 8))
@@ -27,7 +27,7 @@ PROMISED: dict[str, tuple[str, ...]] = {
     # --quick: one seed at 3 robots
     "fleet": ("fleet_success_3", "fleet_all_done_3", "fleet_energy_j_3", "fleet_rtf_3", "fleet_wall_s_3",
               "fleet_depletions_total", "fleet_collisions_static_total", "fleet_collisions_robot_total",
-              "fleet_collisions_person_total"),
+              "fleet_collisions_person_total", "plan_makespan_error", "plan_energy_error"),
     "agent": ("mission_success", "fallback_rate", "shield_rate", "tick_p50_ms", "tick_p99_ms",
               "fallback_rate_unshielded", "mission_success_unshielded",
               "perception_mean_ms", "planning_mean_ms", "control_mean_ms", "logging_mean_ms"),
@@ -45,8 +45,9 @@ PROMISED: dict[str, tuple[str, ...]] = {
               "chaos_depletions", "chaos_recovery_s_p50", "chaos_recovery_s_max", "lossy20_energy_over_clean",
               "clean_repeat_energy_over_clean"),
     "schedule": tuple(f"{stat}.{family}.{algo}" for stat in ("hv_median", "igdplus_median", "time_s_median")
-                      for family in FAMILIES for algo in ("mopfoa", "nsga2"))
+                      for family in FAMILIES for algo in ("mopfoa", "mopfoa-paper", "nsga2", "age-moea", "sms-emoa"))
     + tuple(f"{name}_hv_minus_nsga2.{family}" for name in ("mopfoa", "mopfoa_elitist") for family in FAMILIES)
+    + tuple(f"{name}.{family}" for name in ("mopfoa_over_best_baseline_hv", "pyvrp_gap") for family in FAMILIES)
     + ("mopfoa_time_s_50x5", "instance_build_s_50x5"),
 }
 
