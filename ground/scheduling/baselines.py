@@ -160,15 +160,21 @@ def _pymoo_result(name: str, problem: SchedulingProblem, res, start: float) -> R
     return RunResult(name, archive.X, archive.F, archive.CV, problem.evaluator.n_eval, time.perf_counter() - start)
 
 
-def nsga2(evaluator: Evaluator, X0: np.ndarray, budget: int, seed: int) -> RunResult:
-    from pymoo.algorithms.moo.nsga2 import NSGA2
+def _run_pymoo(name: str, algorithm_class, evaluator: Evaluator, X0: np.ndarray, budget: int, seed: int) -> RunResult:
+    """One of pymoo's algorithms with its defaults, started from ``X0``, for ``budget`` evaluations."""
     from pymoo.optimize import minimize
 
     start = time.perf_counter()
     problem = SchedulingProblem(evaluator.instance, evaluator.policy)  # pymoo's termination keeps the budget
-    algorithm = NSGA2(pop_size=len(X0), sampling=np.asarray(X0, dtype=float))
+    algorithm = algorithm_class(pop_size=len(X0), sampling=np.asarray(X0, dtype=float))
     res = minimize(problem, algorithm, ("n_eval", budget), seed=seed, verbose=False)
-    return _pymoo_result("nsga2", problem, res, start)
+    return _pymoo_result(name, problem, res, start)
+
+
+def nsga2(evaluator: Evaluator, X0: np.ndarray, budget: int, seed: int) -> RunResult:
+    from pymoo.algorithms.moo.nsga2 import NSGA2
+
+    return _run_pymoo("nsga2", NSGA2, evaluator, X0, budget, seed)
 
 
 def _pymoo_age():
@@ -193,24 +199,13 @@ def _pymoo_age():
 
 
 def age_moea(evaluator: Evaluator, X0: np.ndarray, budget: int, seed: int) -> RunResult:
-    from pymoo.optimize import minimize
-
-    start = time.perf_counter()
-    problem = SchedulingProblem(evaluator.instance, evaluator.policy)  # pymoo's termination keeps the budget
-    algorithm = _pymoo_age()(pop_size=len(X0), sampling=np.asarray(X0, dtype=float))
-    res = minimize(problem, algorithm, ("n_eval", budget), seed=seed, verbose=False)
-    return _pymoo_result("age-moea", problem, res, start)
+    return _run_pymoo("age-moea", _pymoo_age(), evaluator, X0, budget, seed)
 
 
 def sms_emoa(evaluator: Evaluator, X0: np.ndarray, budget: int, seed: int) -> RunResult:
     from pymoo.algorithms.moo.sms import SMSEMOA
-    from pymoo.optimize import minimize
 
-    start = time.perf_counter()
-    problem = SchedulingProblem(evaluator.instance, evaluator.policy)  # pymoo's termination keeps the budget
-    algorithm = SMSEMOA(pop_size=len(X0), sampling=np.asarray(X0, dtype=float))
-    res = minimize(problem, algorithm, ("n_eval", budget), seed=seed, verbose=False)
-    return _pymoo_result("sms-emoa", problem, res, start)
+    return _run_pymoo("sms-emoa", SMSEMOA, evaluator, X0, budget, seed)
 
 
 _REF_DIRS: dict[tuple[int, int], np.ndarray] = {}
