@@ -34,7 +34,7 @@ BENCH_SUITES: dict[str, tuple[str, str]] = {
     "planning": ("ground.bench.planning:run", "learned planners: PDQN vs DQN steps, generalisation, paper-2 models, ONNX latency"),
     "coop-perception": ("ground.bench.coop:run", "MADDPG vs independent DDPG (reach, collisions), ViT vs CNN (F1, range over IR), ViT latency"),
     "chaos": ("ground.bench.chaos:run", "faults in real fleet runs (agent, ground, twin killed; lossy link; replay; soak), judged by the twin"),
-    "schedule": ("ground.bench.schedule:run", "MOPFOA vs NSGA-II, MOEA/D, OOA, HBO, heuristics: hypervolume, IGD+, time"),
+    "schedule": ("ground.bench.schedule:run", "MOPFOA vs the paper's MOPFOA, NSGA-II, AGE-MOEA, SMS-EMOA, MOEA/D, OOA, HBO, heuristics; PyVRP path gap"),
 }
 
 # `bench report`: ("module:function", one-line help); the function takes argv and returns an exit code.
