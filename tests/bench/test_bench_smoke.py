@@ -44,8 +44,10 @@ PROMISED: dict[str, tuple[str, ...]] = {
     "chaos": ("chaos_tasks_lost", "chaos_items_redone", "chaos_false_failures", "chaos_replays_accepted",
               "chaos_depletions", "chaos_recovery_s_p50", "chaos_recovery_s_max", "lossy20_energy_over_clean",
               "clean_repeat_energy_over_clean"),
-    "schedule": tuple(f"{stat}.{family}.{algo}" for stat in ("hv_median", "igdplus_median", "time_s_median")
-                      for family in FAMILIES for algo in ("mopfoa", "mopfoa-paper", "nsga2", "age-moea", "sms-emoa"))
+    # (an algorithm with no feasible schedule on an instance has IGD+ inf: only the default's is promised finite)
+    "schedule": tuple(f"hv_median.{family}.{algo}" for family in FAMILIES
+                      for algo in ("mopfoa", "mopfoa-paper", "nsga2", "age-moea", "sms-emoa"))
+    + tuple(f"{stat}.{family}.mopfoa" for stat in ("igdplus_median", "time_s_median") for family in FAMILIES)
     + tuple(f"{name}_hv_minus_nsga2.{family}" for name in ("mopfoa", "mopfoa_elitist") for family in FAMILIES)
     + tuple(f"{name}.{family}" for name in ("mopfoa_over_best_baseline_hv", "pyvrp_gap") for family in FAMILIES)
     + ("mopfoa_time_s_50x5", "instance_build_s_50x5"),
